@@ -38,6 +38,19 @@ def test_packets_round_trip_with_stuffing(dxl_id, ins, params, garbage):
     assert (got[0].dxl_id, got[0].instruction, got[0].params, got[0].crc_ok) == (dxl_id, ins, params, True)
 
 
+@given(st.integers(0, 252), st.integers(0, 255), st.lists(st.sampled_from([0x00, 0x12, 0xFD, 0xFF]), max_size=40).map(bytes))
+def test_packets_match_the_sdk_byte_for_byte(dxl_id, ins, params):
+    """Framing, stuffing and CRC against the SDK's own packet builder (payloads rich in FF FD runs)."""
+    ph = PacketHandler(2.0)
+    length = len(params) + 3
+    packet = [0xFF, 0xFF, 0xFD, 0x00, dxl_id, length & 0xFF, length >> 8, ins, *params, 0, 0]
+    packet = ph.addStuffing(packet)
+    total = (packet[5] | packet[6] << 8) + 7
+    crc = ph.updateCRC(0, packet, total - 2)
+    packet[total - 2:total] = [crc & 0xFF, crc >> 8]
+    assert p.build_packet(dxl_id, ins, params) == bytes(packet[:total])
+
+
 def test_header_inside_payload_is_stuffed():
     packet = p.build_packet(1, p.WRITE, b"\x74\x00\xff\xff\xfd\x01")
     assert b"\xff\xff\xfd\xfd" in packet[7:]
@@ -122,6 +135,34 @@ def test_gravity_current_written_over_the_bus_holds_the_arm(emulator, motors):
             time.sleep(0.002)
         end = drv.read().position[:6]
     assert np.degrees(np.max(np.abs(end - start)[limits.actuated])) < 2.0
+
+
+def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, motors):
+    """The physics waits for a quiet bus, but never for long: under a client that pings with
+    no pause as long as the quiet time, the arm is still integrated in real time."""
+    import os
+    import termios
+    import tty
+
+    fd = os.open(emulator.ports["left_arm"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    tty.setraw(fd, termios.TCSANOW)
+    ping = p.build_packet(motors.servos[0].bus_id, p.PING, b"")
+    try:
+        t0, wall0 = emulator.state("left_arm")["t"], time.monotonic()
+        while time.monotonic() - wall0 < 0.5:
+            os.write(fd, ping)
+            time.sleep(0.00005)
+            try:
+                os.read(fd, 4096)
+            except BlockingIOError:
+                pass
+        state = emulator.state("left_arm")
+    finally:
+        os.close(fd)
+    elapsed = time.monotonic() - wall0
+    assert state["counters"]["packets"] > 200  # the bus was busy the whole time
+    assert state["t"] - t0 > 0.8 * elapsed
+    assert state["dropped_time"] < 0.2 * elapsed  # integrated, not skipped (starved, it skips over a third)
 
 
 def test_dropped_replies_are_retried(emulator, motors):

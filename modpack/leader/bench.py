@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -120,6 +121,37 @@ def _busy(stop) -> None:
         x = (x * 31 + 7) % 1000003
 
 
+@contextmanager
+def _busy_beside(busy: bool):
+    """A process that spins on a core for as long as the block runs (nothing when busy=False)."""
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    hog = ctx.Process(target=_busy, args=(stop,), daemon=True) if busy else None
+    if hog:
+        hog.start()
+    try:
+        yield
+    finally:
+        if hog:
+            stop.set()
+            hog.join(5)
+
+
+def pacer_floor(rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False) -> dict:
+    """The same RatePacer with no work at all, beside the same busy process: the period error
+    this machine's scheduler alone gives a sleeping loop, the floor under the loop's figure."""
+    from modpack.runtime.pacing import RatePacer
+
+    with _busy_beside(busy):
+        pacer = RatePacer(rate_hz, window=int(rate_hz * seconds) + 10)
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end:
+            pacer.wait()
+    return {"rate_hz": rate_hz, "busy": busy, "ticks_per_s": pacer.measured_rate(),
+            "period_err_p50_ms": pacer.period_error_ms(50), "period_err_p99_ms": pacer.period_error_ms(99),
+            "overruns": pacer.overruns}
+
+
 def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False,
              arms: int = 2) -> dict:
     """The full loop on the emulated bus, paced by RatePacer (sleep, as every process): `arms`
@@ -135,12 +167,7 @@ def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float =
     motors = load_motors(folder)
     names = ["left_arm", "right_arm"][:arms]
     mid = [0.5 * (j.lower + j.upper) for j in motors.joints]
-    ctx = mp.get_context("spawn")
-    stop = ctx.Event()
-    hog = ctx.Process(target=_busy, args=(stop,), daemon=True) if busy else None
-    if hog:
-        hog.start()
-    try:
+    with _busy_beside(busy):
         with EmulatorProcess(EmulatorOptions(leader=str(folder), arms=names, q0={a: mid for a in names})) as emu:
             drivers = [LeaderDriver(a, emu.ports[a], motors, 4_000_000,
                                     [j.current_limit_ma if j.actuated else None for j in motors.joints],
@@ -174,10 +201,6 @@ def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float =
             finally:
                 for d in drivers:
                     d.close()
-    finally:
-        if hog:
-            stop.set()
-            hog.join(5)
     ms = lambda xs, q: float(np.percentile(np.asarray(xs) * 1e3, q))  # noqa: E731
     return {"leader": leader, "rate_hz": rate_hz, "busy": busy, "arms": arms,
             "ticks_per_s": pacer.measured_rate(), "period_err_p50_ms": pacer.period_error_ms(50),

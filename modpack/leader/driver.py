@@ -17,6 +17,7 @@ instead, so the control process does not spin on the GIL while the servos answer
 from __future__ import annotations
 
 import math
+import os
 import select
 import time
 from dataclasses import dataclass
@@ -44,7 +45,9 @@ class BusLost(DriverError):
 
 class _WaitingPort(PortHandler):
     """PortHandler with a configurable USB latency in its packet timeout, which waits in
-    select() for bytes instead of polling."""
+    select() for bytes instead of polling, and reads and writes the (non-blocking) tty file
+    descriptor directly: pyserial's read and write each add a select() and an ioctl a call,
+    and the SDK reads twice per status packet, 14 packets a tick with two arms."""
 
     def __init__(self, port_name: str, latency_ms: float):
         super().__init__(port_name)
@@ -54,12 +57,32 @@ class _WaitingPort(PortHandler):
         self.packet_start_time = self.getCurrentTime()
         self.packet_timeout = (self.tx_time_per_byte * packet_length) + 2.0 * self.latency_ms + 2.0
 
+    def _read_now(self, length: int) -> bytes:
+        try:
+            return os.read(self.ser.fd, length)
+        except OSError:  # nothing yet (EAGAIN), or the adapter is gone (EIO): the SDK times out, we retry, then BusLost
+            return b""
+
     def readPort(self, length):
-        if self.ser.in_waiting == 0:
+        data = self._read_now(length)
+        if not data:
             remaining_ms = self.packet_timeout - self.getTimeSinceStart()
             if remaining_ms > 0:
-                select.select([self.ser.fileno()], [], [], min(remaining_ms, 100.0) / 1000.0)
-        return self.ser.read(length)
+                select.select([self.ser.fd], [], [], min(remaining_ms, 100.0) / 1000.0)
+                data = self._read_now(length)
+        return data
+
+    def writePort(self, packet):
+        data = bytes(packet)
+        view, fd = memoryview(data), self.ser.fd
+        while view:
+            try:
+                view = view[os.write(fd, view):]
+            except BlockingIOError:
+                select.select([], [fd], [], 0.1)  # the adapter's buffer is full: wait until it drains
+            except OSError:  # the adapter is gone: the SDK reports a failed transmit
+                return len(data) - len(view)
+        return len(data)
 
 
 @dataclass

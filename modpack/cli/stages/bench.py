@@ -63,31 +63,38 @@ def register(app: typer.Typer) -> None:
         """The arms loop on the emulated servo bus, at 500 Hz and 1 kHz.
 
         The full loop (sync read, gravity + haptics, mapping, sync write,
-        message encoding), alone and beside a busy process; the compute-only
-        tick; and the wire time the same tick needs on real servos."""
-        from modpack.leader.bench import bus_loop, compute_tick, predicted_wire_ms
+        message encoding), alone and beside a busy process; beside each, the
+        floor: the same pacer with no work at all, which is what this machine's
+        scheduler gives any sleeping loop; the compute-only tick; and the wire
+        time the same tick needs on real servos."""
+        from modpack.leader.bench import bus_loop, compute_tick, pacer_floor, predicted_wire_ms
         from modpack.leader.driver import DriverError
 
         table = Table(title=f"modpack bench leader ({leader_arm} x {arms}, emulated bus, {seconds:g} s per case; "
                             "times per tick, all arms)",
                       title_justify="left")
         for col in ("rate Hz", "busy process", "ticks/s", "period err p50 ms", "p99 ms", "overruns",
-                    "sync read p50 ms", "p99 ms", "sync write p50 ms", "compute p50 ms", "retries"):
+                    "floor p99 ms", "sync read p50 ms", "p99 ms", "sync write p50 ms", "compute p50 ms", "retries"):
             table.add_column(col, justify="right")
         cases = [(rate, busy) for rate in (500.0, 1000.0) for busy in (False, True)]
         with Progress(console=console, transient=True) as progress:
-            task = progress.add_task("benchmarking the leader loop", total=len(cases))
+            task = progress.add_task("benchmarking the leader loop", total=2 * len(cases))
             for rate, busy in cases:
+                floor = pacer_floor(rate, seconds, busy)
+                progress.advance(task)
                 try:
                     r = bus_loop(leader_arm, rate, seconds, busy, arms=arms)
                 except DriverError as err:
                     raise fail(f"bench leader: {err}", code=1) from None
                 table.add_row(f"{rate:g}", "yes" if busy else "no", f"{r['ticks_per_s']:.0f}",
                               f"{r['period_err_p50_ms']:.3f}", f"{r['period_err_p99_ms']:.3f}", str(r["overruns"]),
+                              f"{floor['period_err_p99_ms']:.3f}",
                               f"{r['read_p50_ms']:.3f}", f"{r['read_p99_ms']:.3f}", f"{r['write_p50_ms']:.3f}",
                               f"{r['compute_p50_ms']:.3f}", str(r["retries"]))
                 progress.advance(task)
         console.print(table)
+        console.print("floor: the same pacer sleeping with no work, beside the same busy process or not; the loop "
+                      "cannot be steadier than it on this machine", highlight=False)
         for name, haptics in ((leader_arm, False), ("rby1m_7dof", True)):
             c = compute_tick(name, haptics=haptics)
             console.print(f"compute only ({name}, haptics {'on' if haptics else 'off'}): "

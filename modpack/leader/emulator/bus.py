@@ -75,6 +75,8 @@ class EmulatedArm:
             self.servos[row.bus_id] = servo
             self.joint_servos.append(servo)
             self.kt.append(row.torque_per_current or catalog[row.servo].torque_per_current)
+        # N m per mA at each joint, signed by how the horn is mounted
+        self._torque_per_ma = np.array(self.mounting.direction, float) * np.array(self.kt) / 1000.0
         self.gripper_servo = None
         self.gripper_q = 0.0  # rad, trigger angle (servo frame); the spring of mode 5 holds it at its goal
         if motors.gripper is not None:
@@ -100,10 +102,8 @@ class EmulatedArm:
         return m.direction[i] * q + m.offset[i] + 2 * math.pi * m.turns[i]
 
     def motor_torques(self) -> np.ndarray:
-        tau = np.zeros(self.motors.dof)
-        for i, servo in enumerate(self.joint_servos):
-            tau[i] = self.mounting.direction[i] * self.kt[i] * servo.goal_current_ma() / 1000.0
-        return tau
+        """N m at each joint from the currents the servos drive now (mA x torque constant)."""
+        return self._torque_per_ma * np.array([servo.goal_current_ma() for servo in self.joint_servos])
 
     def _script_target(self, t: float) -> Optional[pin.SE3]:
         s = self.script
@@ -137,9 +137,9 @@ class EmulatedArm:
             self._publish_present()
 
     def _publish_present(self) -> None:
+        q, v = self.body.q.tolist(), self.body.v.tolist()
         for i, servo in enumerate(self.joint_servos):
-            current = servo.goal_current_ma()
-            servo.set_present(self.servo_angle(i, self.body.q[i]), self.mounting.direction[i] * self.body.v[i], current)
+            servo.set_present(self.servo_angle(i, q[i]), self.mounting.direction[i] * v[i], servo.goal_current_ma())
         g = self.gripper_servo
         if g is not None:
             rest = g.goal_position_rad() if g.torque_on else self.gripper_q

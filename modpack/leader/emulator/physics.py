@@ -83,33 +83,37 @@ class ArmBody:
     def gravity(self, q: Optional[np.ndarray] = None) -> np.ndarray:
         return pin.computeGeneralizedGravity(self.model, self.data, self.q if q is None else q).copy()
 
+    def __post_init__(self) -> None:
+        n = self.model.nv
+        self._lower_tri = np.tril_indices(n, -1)  # where crba leaves M unfilled (it fills the upper triangle)
+        self._diag = np.diag_indices(n)
+
     @staticmethod
-    def _friction_impulse(A: np.ndarray, v_free: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    def _friction_impulse(W: np.ndarray, v_free: np.ndarray, bound: np.ndarray) -> np.ndarray:
         """Joint impulses |lam_i| <= bound_i that stop as many joints as friction can hold:
         an active set over "stuck" joints (v_i = 0 with |lam_i| inside its bound), the others
-        sliding with lam_i at the bound, opposing the motion."""
+        sliding with lam_i at the bound, opposing the motion. W is the inverse of the system
+        matrix: a joint impulse lam changes the velocities by W lam."""
         n = len(v_free)
         lam = np.zeros(n)
         has = bound > 0
         if not has.any():
             return lam
-        W = np.linalg.inv(A)
         # warm start: a joint that friction alone cannot stop (diagonal estimate) slides
-        sliding = has & (np.abs(v_free) > np.diag(W) * bound)
+        sliding = has & (np.abs(v_free) > W.diagonal() * bound)
         lam[sliding] = -np.sign(v_free[sliding]) * bound[sliding]
         stuck = has & ~sliding
         for _ in range(n + 1):
-            if not stuck.any():
-                break
             s = np.flatnonzero(stuck)
-            f = np.flatnonzero(~stuck)
-            rest = v_free[s] + W[s][:, f] @ lam[f]
-            lam_s = np.linalg.solve(W[s][:, s], -rest)
+            if not len(s):
+                break
+            rest = v_free[s] + W[s] @ lam  # lam is zero on the stuck joints
+            lam_s = np.linalg.solve(W[np.ix_(s, s)], -rest)
             over = np.abs(lam_s) / bound[s]
-            if np.all(over <= 1.0 + 1e-12):
+            k = int(np.argmax(over))  # the joint friction can hold least well slides first
+            if over[k] <= 1.0 + 1e-12:
                 lam[s] = lam_s
                 break
-            k = int(np.argmax(over))  # the joint friction can hold least well slides first
             worst = s[k]
             lam[worst] = np.sign(lam_s[k]) * bound[worst]
             stuck[worst] = False
@@ -117,12 +121,11 @@ class ArmBody:
 
     def step(self, tau_motor: np.ndarray, dt: float) -> None:
         model, data, q, v = self.model, self.data, self.q, self.v
-        n = model.nv
-        M = pin.crba(model, data, q)
-        M = np.triu(M) + np.triu(M, 1).T
+        A = pin.crba(model, data, q).copy()
+        A[self._lower_tri] = A.T[self._lower_tri]  # M, symmetric
         h = pin.nonLinearEffects(model, data, q, v)
-        A = M + dt * np.diag(self.viscous)
-        rhs = M @ v + dt * (np.asarray(tau_motor, float) - h)
+        rhs = A @ v + dt * (np.asarray(tau_motor, float) - h)
+        A[self._diag] += dt * self.viscous
         hand = self.hand
         if hand.target is not None:
             pin.framesForwardKinematics(model, data, q)
@@ -132,10 +135,11 @@ class ArmBody:
             err_r = pose.rotation @ pin.log3(pose.rotation.T @ hand.target.rotation)
             K = np.array([hand.stiffness] * 3 + [hand.rot_stiffness] * 3)
             D = np.array([hand.damping] * 3 + [hand.rot_damping] * 3)
-            A += dt * (J.T * D) @ J + dt * dt * (J.T * K) @ J
+            A += J.T @ ((dt * D + dt * dt * K)[:, None] * J)
             rhs += dt * J.T @ (K * np.concatenate([err_p, err_r]))
-        v_free = np.linalg.solve(A, rhs)
-        v_new = v_free + np.linalg.solve(A, self._friction_impulse(A, v_free, dt * self.coulomb))
+        W = np.linalg.inv(A)
+        v_free = W @ rhs
+        v_new = v_free + W @ self._friction_impulse(W, v_free, dt * self.coulomb)
         q_new = q + dt * v_new
         # hard stops: inelastic
         low, high = q_new < self.lower, q_new > self.upper

@@ -38,6 +38,9 @@ class EmulatorOptions:
     faults: dict = field(default_factory=dict)  # arm -> {"drop_probability": p} applied at start
 
 
+QUIET_S = 0.0002  # s without an instruction before the physics runs (a tick's reads and writes come closer)
+
+
 def _make_pty() -> tuple[int, int, str]:
     master, slave = os.openpty()
     for fd in (master, slave):
@@ -46,7 +49,15 @@ def _make_pty() -> tuple[int, int, str]:
 
 
 def serve(options: EmulatorOptions, control_in, control_out) -> None:
-    """Run the emulator until stdin closes, a stop command, SIGINT/SIGTERM or the parent's death."""
+    """Run the emulator until stdin closes, a stop command, SIGINT/SIGTERM or the parent's death.
+
+    The bus comes first and the physics waits for a quiet bus: real servos integrate nothing
+    on the PC, so the emulator steps its physics once no instruction has arrived for
+    `QUIET_S` (the loop has finished its tick's reads and writes) or once it has fallen a
+    whole step behind. Each step is stamped with its own time (`advance(now)` integrates in
+    fixed steps up to now), so the delay changes when the work is done, not the motion; it
+    keeps the emulator from taking the CPU in the middle of the loop's tick.
+    """
     from modpack.leader.dxl import load_motors
     from modpack.leader.emulator.bus import EmulatedArm, HandScript, Mounting
 
@@ -88,9 +99,14 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
     control_fd = control_in.fileno()
     watched = list(fds) + [control_fd]
     next_check = now + 0.5
+    last_input = now
     try:
         while not stop["flag"]:
-            ready, _, _ = select.select(watched, [], [], EmulatedArm.PHYSICS_DT)
+            now = time.monotonic()
+            due = min(arm.t for arm in arms.values()) + EmulatedArm.PHYSICS_DT
+            quiet_at = last_input + QUIET_S
+            wake = max(due, min(quiet_at, due + EmulatedArm.PHYSICS_DT))
+            ready, _, _ = select.select(watched, [], [], max(0.0, wake - now))
             now = time.monotonic()
             for fd in ready:
                 if fd == control_fd:
@@ -112,16 +128,23 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
                     data = os.read(fd, 4096)
                 except OSError:
                     continue
+                last_input = now
                 arm = arms[fds[fd]]
-                reply = arm.handle(data, now)  # answer first from the registers (<= 1 ms old), then integrate
+                reply = arm.handle(data, now)  # answered from the registers (two physics steps old at most)
                 if reply:
                     os.write(fd, reply)
-            for arm in arms.values():
-                arm.advance(now)
             if now >= next_check:
                 next_check = now + 0.5
                 if os.getppid() != parent:
                     break
+            due = min(arm.t for arm in arms.values()) + EmulatedArm.PHYSICS_DT
+            if now < due or (now < last_input + QUIET_S and now < due + EmulatedArm.PHYSICS_DT):
+                continue  # nothing to integrate yet, or the bus is busy and we are less than a step behind
+            # Physics one arm at a time; an instruction that arrives meanwhile is answered first.
+            for arm in arms.values():
+                if select.select(list(fds), [], [], 0)[0]:
+                    break
+                arm.advance(time.monotonic())
     finally:
         for fd in list(fds) + keep:
             try:

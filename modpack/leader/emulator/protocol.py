@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
+from fastcrc.crc16 import umts as _umts
+
 HEADER = b"\xff\xff\xfd\x00"
 BROADCAST_ID = 0xFE
 
@@ -19,53 +21,23 @@ STATUS, SYNC_READ, SYNC_WRITE, FAST_SYNC_READ, BULK_READ, BULK_WRITE = 0x55, 0x8
 ERR_RESULT_FAIL, ERR_INSTRUCTION, ERR_CRC, ERR_DATA_RANGE, ERR_DATA_LENGTH, ERR_DATA_LIMIT, ERR_ACCESS = range(1, 8)
 
 
-def _crc_table() -> list[int]:
-    """CRC-16 with polynomial 0x8005, MSB first, initial value 0 (the one ROBOTIS specifies)."""
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x8005) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return table
-
-
-_TABLE = _crc_table()
-
-
 def crc16(data: bytes) -> int:
-    crc = 0
-    for b in data:
-        crc = ((crc << 8) ^ _TABLE[((crc >> 8) ^ b) & 0xFF]) & 0xFFFF
-    return crc
+    """The packet CRC: CRC-16 with polynomial 0x8005, MSB first, initial value 0 and no final
+    xor, the one ROBOTIS specifies (catalogued as CRC-16/UMTS, check value 0xFEE8)."""
+    return _umts(bytes(data))
+
+
+_MARK, _STUFFED = b"\xff\xff\xfd", b"\xff\xff\xfd\xfd"
 
 
 def stuff(payload: bytes) -> bytes:
-    """Insert FD after every FF FF FD in the part after the header."""
-    out = bytearray()
-    run = 0  # how much of FF FF FD we have seen
-    for b in payload:
-        out.append(b)
-        if run == 2 and b == 0xFD:
-            out.append(0xFD)
-            run = 0
-        elif b == 0xFF:
-            run = 2 if run >= 1 else 1
-        else:
-            run = 0
-    return bytes(out)
+    """Insert FD after every FF FF FD in the part after the header (the pattern starts with FF,
+    so an inserted FD never begins a new one and one left-to-right replace is exact)."""
+    return bytes(payload).replace(_MARK, _STUFFED)
 
 
 def unstuff(payload: bytes) -> bytes:
-    out = bytearray()
-    i = 0
-    while i < len(payload):
-        b = payload[i]
-        out.append(b)
-        if b == 0xFD and len(out) >= 3 and out[-3] == 0xFF and out[-2] == 0xFF and i + 1 < len(payload) and payload[i + 1] == 0xFD:
-            i += 1  # drop the stuffed FD
-        i += 1
-    return bytes(out)
+    return bytes(payload).replace(_STUFFED, _MARK)
 
 
 def build_packet(dxl_id: int, instruction: int, params: bytes) -> bytes:

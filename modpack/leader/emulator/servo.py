@@ -11,6 +11,7 @@ Physics reads `goal_current_ma()` and writes present position/velocity/current b
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 
 from modpack.leader import dxl
@@ -37,6 +38,14 @@ def _writable_bytes() -> set[int]:
 
 
 _WRITABLE_BYTES = _writable_bytes()
+
+# Present Current (126, 2 bytes), Present Velocity (128, 4) and Present Position (132, 4) sit
+# back to back, so one pack writes all three each physics step.
+assert dxl.PRESENT_CURRENT[0] + 2 == dxl.PRESENT_VELOCITY[0] and dxl.PRESENT_VELOCITY[0] + 4 == dxl.PRESENT_POSITION[0]
+_PRESENT = struct.Struct("<hii")
+_MOTION = struct.Struct("<ii")
+_I16 = struct.Struct("<h")
+_U16 = struct.Struct("<H")
 
 
 @dataclass
@@ -89,10 +98,11 @@ class EmulatedServo:
 
     def goal_current_ma(self) -> float:
         """The current the servo drives (mA): zero with torque off, clipped to Current Limit."""
-        if not self.torque_on or not self.has_current or self.watchdog_tripped:
+        table = self.table
+        if table[dxl.TORQUE_ENABLE[0]] != 1 or not self.has_current or self.watchdog_tripped:
             return 0.0
-        goal = self._get(dxl.GOAL_CURRENT, signed=True)
-        limit = self._get(dxl.CURRENT_LIMIT)
+        goal = _I16.unpack_from(table, dxl.GOAL_CURRENT[0])[0]
+        limit = _U16.unpack_from(table, dxl.CURRENT_LIMIT[0])[0]
         return max(-limit, min(limit, goal)) * self.servo.current_unit_ma
 
     def current_limit_ma(self) -> float:
@@ -102,19 +112,23 @@ class EmulatedServo:
         return self._get(dxl.GOAL_POSITION, signed=True) * dxl.POSITION_UNIT
 
     def set_present(self, position_rad: float, velocity_rad_s: float, current_ma: float) -> None:
-        self._set(dxl.PRESENT_POSITION, int(round(position_rad / dxl.POSITION_UNIT)))
-        self._set(dxl.PRESENT_VELOCITY, int(round(velocity_rad_s / dxl.VELOCITY_UNIT)))
+        position = _wrap32(round(position_rad / dxl.POSITION_UNIT))
+        velocity = _wrap32(round(velocity_rad_s / dxl.VELOCITY_UNIT))
         if self.has_current:
-            self._set(dxl.PRESENT_CURRENT, int(round(current_ma / self.servo.current_unit_ma)))
+            current = max(-32768, min(32767, round(current_ma / self.servo.current_unit_ma)))
+            _PRESENT.pack_into(self.table, dxl.PRESENT_CURRENT[0], current, velocity, position)
+        else:
+            _MOTION.pack_into(self.table, dxl.PRESENT_VELOCITY[0], velocity, position)
 
     def tick(self, now: float) -> None:
         """Time-driven behaviour: the bus watchdog, and a pending hardware alert."""
+        table = self.table
         bits = self.faults.hardware_error
-        if bits and not self._get(dxl.HARDWARE_ERROR_STATUS):
-            self._set(dxl.HARDWARE_ERROR_STATUS, bits)
-            self._set(dxl.TORQUE_ENABLE, 0)  # a real servo's shutdown drops torque on an alert
-        wd = self._get(dxl.BUS_WATCHDOG, signed=True)
-        if wd > 0 and self.torque_on and self.watchdog_last is not None and not self.watchdog_tripped:
+        if bits and not table[dxl.HARDWARE_ERROR_STATUS[0]]:
+            table[dxl.HARDWARE_ERROR_STATUS[0]] = bits
+            table[dxl.TORQUE_ENABLE[0]] = 0  # a real servo's shutdown drops torque on an alert
+        wd = dxl.signed(table[dxl.BUS_WATCHDOG[0]], 1)
+        if wd > 0 and table[dxl.TORQUE_ENABLE[0]] == 1 and self.watchdog_last is not None and not self.watchdog_tripped:
             if now - self.watchdog_last > wd * dxl.WATCHDOG_UNIT:
                 self.watchdog_tripped = True
                 self._set(dxl.BUS_WATCHDOG, -1)  # the servo says it stopped itself
@@ -169,6 +183,11 @@ class EmulatedServo:
         self._set(dxl.TORQUE_ENABLE, 0)
         self._set(dxl.BUS_WATCHDOG, 0)
         self.watchdog_tripped = False
+
+
+def _wrap32(value: int) -> int:
+    """A register value as the signed 32-bit integer the servo stores (wraps like the firmware)."""
+    return (value + (1 << 31)) % (1 << 32) - (1 << 31)
 
 
 def current_to_torque(servo: Servo, current_ma: float) -> float:
