@@ -26,6 +26,22 @@ def test_joint_command_round_trip(position, gripper, seq, stamp):
     np.testing.assert_array_equal(out.gripper, gripper)
 
 
+def test_a_new_layout_of_the_same_length_is_not_read_with_the_old_one():
+    """Decoding remembers where the arrays of a message length sit; a message of that length
+    laid out otherwise (other dtypes and shapes, same byte count) must still decode right."""
+    first = JointCommand(position=np.arange(4.0), gripper=np.ones(2, np.float32))
+    second = JointCommand(position=np.arange(2, dtype=np.float32), gripper=np.arange(4.0) + 10)
+    third = JointCommand(position=np.arange(4.0) * 3, gripper=np.zeros(2, np.float32))
+    data = [codec.encode(m) for m in (first, second, third)]
+    assert len({len(d) for d in data}) == 1
+    for msg, raw in zip((first, second, third, first), data + data[:1]):
+        out = codec.decode(JointCommand, raw)
+        for name in ("position", "gripper"):
+            got, want = getattr(out, name), getattr(msg, name)
+            assert got.dtype == want.dtype and got.shape == want.shape
+            np.testing.assert_array_equal(got, want)
+
+
 @given(x=st.floats(), y=st.floats(), yaw=st.floats())
 def test_scalars_round_trip_including_nan(x, y, yaw):
     out = codec.decode(BaseCommand, codec.encode(BaseCommand(x=x, y=y, yaw=yaw)))

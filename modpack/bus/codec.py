@@ -45,6 +45,9 @@ class Message:
     """
 
     TYPE_ID: ClassVar[int] = 0
+    #: True for a type whose messages are large (camera frames): a publisher of it sets up the
+    #: shared-memory pool when declared, not on its first message.
+    LARGE: ClassVar[bool] = False
     seq: int = dataclasses.field(default=0, kw_only=True)
     stamp: float = dataclasses.field(default=0.0, kw_only=True)
 
@@ -65,15 +68,23 @@ def message(cls: type[Message]) -> type[Message]:
 
 
 def _array_encoder(name: str) -> Callable[[Any, list], None]:
+    heads: dict = {}  # (dtype, shape) -> the array's header bytes; a stream's arrays rarely change shape
+
     def enc(value: Any, out: list) -> None:
-        arr = np.asarray(value)
+        arr = value if type(value) is np.ndarray else np.asarray(value)
         if not arr.flags.c_contiguous:
             arr = np.ascontiguousarray(arr)
-        code = _DTYPE_CODE.get(arr.dtype)
-        if code is None:
-            raise TypeError(f"field {name!r}: dtype {arr.dtype} cannot travel on the bus")
-        out.append(bytes((code, arr.ndim)) + _SHAPES[arr.ndim].pack(*arr.shape))
-        out.append(arr.data if arr.flags.c_contiguous else arr.tobytes())
+        key = (arr.dtype, arr.shape)
+        head = heads.get(key)
+        if head is None:
+            if len(heads) >= 64:  # shapes that keep changing: do not grow without bound
+                heads.clear()
+            code = _DTYPE_CODE.get(arr.dtype)
+            if code is None:
+                raise TypeError(f"field {name!r}: dtype {arr.dtype} cannot travel on the bus")
+            head = heads[key] = bytes((code, arr.ndim)) + _SHAPES[arr.ndim].pack(*arr.shape)
+        out.append(head)
+        out.append(arr.data)
 
     return enc
 
@@ -132,6 +143,7 @@ class _Codec:
         self.names: list[str] = []
         self.encoders: list[Callable] = []
         self.decoders: list[Callable] = []
+        self._plans: dict[int, tuple] = {}  # message length -> layout (see _remember)
         for f in dataclasses.fields(cls):
             if f.name in ("seq", "stamp"):
                 continue
@@ -152,6 +164,7 @@ class _Codec:
             self.names.append(f.name)
             self.encoders.append(enc)
             self.decoders.append(dec)
+        self.arrays_only = all(d is _array_decoder for d in self.decoders)
 
     def encode(self, msg: Message) -> list:
         out: list = [HEADER.pack(self.cls.TYPE_ID, msg.seq, msg.stamp)]
@@ -167,6 +180,11 @@ class _Codec:
         if type_id != self.cls.TYPE_ID:
             got = _REGISTRY.get(type_id)
             raise DecodeError(f"expected {self.cls.__name__}, got {got.__name__ if got else f'type id {type_id}'}")
+        plan = self._plans.get(len(buf))
+        if plan is not None and all(buf[a:b] == head for a, b, head in plan[0]):
+            values = {name: np.frombuffer(buf, dtype, count, offset).reshape(shape)
+                      for name, offset, dtype, count, shape in plan[1]}
+            return self.cls(**values, seq=seq, stamp=stamp)
         pos = HEADER.size
         values = {}
         try:
@@ -176,7 +194,26 @@ class _Codec:
             raise DecodeError(f"{self.cls.__name__}: {err}") from None
         if pos != len(buf):
             raise DecodeError(f"{self.cls.__name__}: {len(buf) - pos} trailing bytes")
+        if self.arrays_only:
+            self._remember(buf, values)
         return self.cls(**values, seq=seq, stamp=stamp)
+
+    def _remember(self, buf: memoryview, values: dict) -> None:
+        """A plan for the next message of this length: where each array's header and data sit.
+        A message of the same length whose headers match byte for byte has the same layout, so
+        it decodes without parsing (only messages of arrays alone get one: a string or a scalar
+        changes nothing in the length check but must still be read)."""
+        if len(self._plans) >= 16:
+            self._plans.clear()
+        heads, arrays, pos = [], [], HEADER.size
+        for name in self.names:
+            arr = values[name]
+            head_len = 2 + 4 * arr.ndim
+            heads.append((pos, pos + head_len, bytes(buf[pos:pos + head_len])))
+            pos += head_len
+            arrays.append((name, pos, arr.dtype, arr.size, arr.shape))
+            pos += arr.nbytes
+        self._plans[len(buf)] = (heads, arrays)
 
 
 _CODECS: dict[type, _Codec] = {}
@@ -189,9 +226,19 @@ def _codec(cls: type[Message]) -> _Codec:
     return codec
 
 
+def prepare(cls: type[Message]) -> None:
+    """Build the codec of `cls` now (a type that cannot travel fails here, at declaration)."""
+    _codec(cls)
+
+
 def encode_parts(msg: Message) -> list:
     """The message as a list of byte chunks (arrays are not copied)."""
     return _codec(type(msg)).encode(msg)
+
+
+def header(msg: Message) -> bytes:
+    """The header chunk alone (the first of `encode_parts`), from the message's seq and stamp."""
+    return HEADER.pack(type(msg).TYPE_ID, msg.seq, msg.stamp)
 
 
 def encode(msg: Message) -> bytes:

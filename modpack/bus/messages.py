@@ -54,6 +54,7 @@ class Wrench(Message):
 class CameraFrame(Message):
     """One camera image, HxWx3 uint8 RGB; capture_stamp is the monotonic time of exposure (s)."""
 
+    LARGE = True
     capture_stamp: float
     image: np.ndarray
 

@@ -133,14 +133,22 @@ class Publisher(Generic[M]):
         self.key = bus.key(stream)
         self._pub = bus._session.declare_publisher(self.key, congestion_control=zenoh.CongestionControl.DROP)
         self.seq = 0
+        # Set up now what the first message would otherwise pay for (it would show as a
+        # latency spike on the stream): the codec, and the shared-memory pool for frames.
+        codec.prepare(msg_type)
+        if msg_type.LARGE and bus.settings.shared_memory:
+            bus._shm()
 
     def put(self, msg: M, stamp: Optional[float] = None) -> M:
         if type(msg) is not self.msg_type:
             raise TypeError(f"stream {self.stream} carries {self.msg_type.__name__}, not {type(msg).__name__}")
         self.seq += 1
         msg.seq = self.seq
-        msg.stamp = time.monotonic() if stamp is None else stamp
         parts = codec.encode_parts(msg)
+        # Stamped when handed to the bus, after the body is encoded, so a stream's latency is the
+        # bus's (as a bare zenoh user stamps right before put), not the publisher's encoding.
+        msg.stamp = time.monotonic() if stamp is None else stamp
+        parts[0] = codec.header(msg)
         size = codec.encoded_size(parts)
         if self._bus.settings.shared_memory and size >= self._bus.settings.shm_threshold:
             self._pub.put(self._bus._shm_payload(parts, size))
@@ -165,6 +173,7 @@ class Subscriber(Generic[M]):
         self.latest: Optional[M] = None
         self._callback = callback
         self._lock = threading.Lock()
+        codec.prepare(msg_type)
         self._sub = bus._session.declare_subscriber(bus.key(stream), self._on_sample)
 
     def _on_sample(self, sample) -> None:
@@ -176,9 +185,12 @@ class Subscriber(Generic[M]):
             return
         with self._lock:
             self.stats.record(msg, now)
-            self.latest = msg
+            previous, self.latest = self.latest, msg
         if self._callback is not None:
             self._callback(msg)
+        # The previous message (a frame holds its 0.9 MB buffer) is released only now, after
+        # the callback, so freeing it never delays the delivery of this one.
+        del previous
 
     def age(self, now: Optional[float] = None) -> Optional[float]:
         """Seconds since the latest message was sent (by its stamp); None before the first."""
@@ -251,12 +263,18 @@ class Bus:
         return names
 
     # -- shared memory
+    def _shm(self):
+        """This process's shared-memory pool, created on first need."""
+        if self._shm_provider is None:
+            from zenoh import shm
+
+            self._shm_provider = shm.ShmProvider.default_backend(self.settings.shm_pool_mb * 1024 * 1024)
+        return self._shm_provider
+
     def _shm_payload(self, parts: list, size: int):
         from zenoh import shm
 
-        if self._shm_provider is None:
-            self._shm_provider = shm.ShmProvider.default_backend(self.settings.shm_pool_mb * 1024 * 1024)
-        buf = self._shm_provider.alloc(size, shm.BlockOn(shm.GarbageCollect()))
+        buf = self._shm().alloc(size, shm.BlockOn(shm.GarbageCollect()))
         buf[0:size] = b"".join(parts)  # the SHM buffer takes bytes only, so one join, one copy in
         return zenoh.ZBytes(buf)
 
