@@ -51,6 +51,18 @@ def test_packets_match_the_sdk_byte_for_byte(dxl_id, ins, params):
     assert p.build_packet(dxl_id, ins, params) == bytes(packet[:total])
 
 
+@given(st.lists(st.sampled_from([0x00, 0x12, 0xFD, 0xFF]), max_size=40).map(bytes))
+def test_driver_packet_handler_agrees_with_the_sdk(params):
+    """The driver's packet handler (native CRC, unstuffing skipped when nothing is stuffed)
+    gives what the SDK's own does, on status packets rich in FF FD runs."""
+    from modpack.leader.driver import _PacketHandler
+
+    sdk, ours = PacketHandler(2.0), _PacketHandler()
+    packet = list(p.status_packet(3, 0, params))
+    assert ours.updateCRC(0, packet, len(packet) - 2) == sdk.updateCRC(0, packet, len(packet) - 2)
+    assert ours.removeStuffing(list(packet)) == sdk.removeStuffing(list(packet))
+
+
 def test_header_inside_payload_is_stuffed():
     packet = p.build_packet(1, p.WRITE, b"\x74\x00\xff\xff\xfd\x01")
     assert b"\xff\xff\xfd\xfd" in packet[7:]

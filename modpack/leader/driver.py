@@ -24,7 +24,9 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
-from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PacketHandler, PortHandler
+from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PortHandler
+from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
+from fastcrc.crc16 import umts as _crc16_umts
 
 from modpack.leader import dxl
 from modpack.leader.dxl import LeaderMotors, ServoRow
@@ -85,6 +87,23 @@ class _WaitingPort(PortHandler):
         return len(data)
 
 
+class _PacketHandler(Protocol2PacketHandler):
+    """The SDK's Protocol 2.0 packet handler with its two per-byte Python loops done natively:
+    the packet CRC (the SDK rebuilds a 256-entry table and loops per byte, every packet; the
+    same CRC-16/UMTS through fastcrc), and the unstuffing pass when a status packet holds no
+    FF FF FD FD at all (nearly always; otherwise the SDK's own pass runs)."""
+
+    def updateCRC(self, crc_accum, data_blk_ptr, data_blk_size):
+        if crc_accum:
+            return super().updateCRC(crc_accum, data_blk_ptr, data_blk_size)
+        return _crc16_umts(bytes(data_blk_ptr[:data_blk_size]))
+
+    def removeStuffing(self, packet):
+        if b"\xff\xff\xfd\xfd" in bytes(packet[5:]):
+            return super().removeStuffing(packet)
+        return packet  # what the SDK's pass returns when there is nothing to remove
+
+
 @dataclass
 class BusReading:
     """One sync read, in servo units: angles (rad, servo frame, multi-turn), velocities (rad/s),
@@ -140,7 +159,7 @@ class LeaderDriver:
             self.limit_register[g.bus_id] = min(int((limit or 0) // g.current_unit_ma), g.max_current_register)
         self.stats = DriverStats()
         self.port: Optional[_WaitingPort] = None
-        self.ph = PacketHandler(2.0)
+        self.ph = _PacketHandler()
         self._reader: Optional[GroupSyncRead] = None
         self._writer: Optional[GroupSyncWrite] = None
         self._torque_on = False
