@@ -3,8 +3,11 @@ PY       ?= python3.11
 VENV     := .venv
 BIN      := $(VENV)/bin
 STAMP    := $(VENV)/.installed
-# torch is pinned and installed first so that pip never resolves a CUDA build.
+# torch is pinned and installed first so that no other package's requirement makes pip
+# resolve a different (CUDA) build. Where the pinned wheel from PyPI is a CUDA build and a CPU
+# one is wanted: make test TORCH_INDEX=https://download.pytorch.org/whl/cpu
 TORCH    := torch==2.13.0
+TORCH_INDEX ?=
 
 .PHONY: install system-deps demo test test-fast bench clean
 
@@ -21,7 +24,7 @@ $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || { echo "modpack needs $(PY) on PATH"; exit 1; }
 	test -d $(VENV) || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q "$(TORCH)"
+	$(BIN)/pip install -q "$(TORCH)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	$(BIN)/pip install -q -e ".[policy,dev]"
 	touch $(STAMP)
 

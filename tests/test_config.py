@@ -71,7 +71,23 @@ BAD = [
     (["bus.connect=[192.168.1.2]"], "is not a zenoh locator"),
     (["gains.ema_alpha=1.0"], "gains.ema_alpha: 1.0 is outside [0, 1)"),
     (["robot=rby1m", "robot.action.1.dim=3"], "dim is 3 but pitch_yaw of neck has 2"),
+    (["robot=null"], "robot=null: the robot group needs an option (available: arx5, rby1m)"),
+    (["modules=null"], "modules=[] for none"),
+    (["~robot"], "missing value for 'robot'"),
+    # ranges the schema comments give, each a one-line error (a zero rate would divide by zero later)
+    (["bus.shm_pool_mb=0"], "bus.shm_pool_mb: 0 is outside [4, 4096]"),
+    (["robot.cameras.head.rate_hz=0"], "robot.cameras.head.rate_hz: 0.0 is outside (0, 120]"),
+    (["operator=scripted", "operator.scripted.rate_hz=0"], "operator.scripted.rate_hz: 0.0 is outside [1, 2000]"),
+    (["modules=[arms]", "modules.arms.comm_retries=-5"], "modules.arms.comm_retries: -5 is outside [0, 100]"),
+    (["modules=[haptics]", "modules.haptics.wrench_timeout=-5"], "modules.haptics.wrench_timeout: -5.0 is outside (0, 1]"),
+    (["leader_arm.baudrate=12"], "leader_arm.baudrate: 12 is not one of 57600"),
+    (["robot=rby1m", "robot.contacts.0.stiffness=-1"], "robot.contacts[0].stiffness: -1.0 is outside [0, 100000.0]"),
+    (["task=cloth", "task.obs_rate_hz=-1"], "task.obs_rate_hz: -1.0 is outside (0, 60]"),
 ]
+
+
+def test_null_leader_arm_means_the_robots_default():
+    assert compose(["robot=rby1m", "leader_arm=null"]).leader_arm.name == compose(["robot=rby1m"]).leader_arm.name
 
 
 @pytest.mark.parametrize("overrides,expected", BAD)

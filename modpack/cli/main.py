@@ -12,8 +12,10 @@ from modpack.cli import stages
 
 app = typer.Typer(
     name="modpack",
-    help="Teleoperate a mobile bimanual robot, record demonstrations, train and deploy policies.\n\n"
-    "Every stage takes Hydra overrides as trailing arguments, e.g.\n\n"
+    help="Teleoperate a mobile bimanual robot with leader arms, a phone and a headset, on the "
+    "real robot or its simulated follower (recording, training and deployment are not built yet).\n\n"
+    "Every stage (teleop, bridge, calibrate, config, leader) takes Hydra overrides as trailing "
+    "arguments; the benches take options. For example:\n\n"
     "  modpack teleop robot=arx5 modules=\\[arms,base,head] operator=scripted",
     no_args_is_help=True,
     add_completion=False,

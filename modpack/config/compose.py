@@ -30,13 +30,14 @@ class ConfigError(Exception):
 def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
     """Compose `conf/<config_name>.yaml` with Hydra overrides, then validate it."""
     register_schemas()
-    overrides = list(overrides)
+    overrides = _drop_null_groups(list(overrides))
     if not _names_group(overrides, "leader_arm"):
         # First pass: which leader arm does the robot default to? (leader_arm.* overrides
         # cannot apply before one is selected.)
         first = [o for o in overrides if not re.match(r"^[+~]{0,2}leader_arm\.", o)]
         robot_cfg = _compose(first, config_name)
-        default_arm = robot_cfg.robot.default_leader_arm
+        # no robot (`~robot`): no default arm; the checks below say what is missing
+        default_arm = None if OmegaConf.is_missing(robot_cfg, "robot") else robot_cfg.robot.default_leader_arm
         if default_arm:
             overrides.append(f"leader_arm={default_arm}")
         cfg = _compose(overrides, config_name) if default_arm or first != overrides else robot_cfg
@@ -55,6 +56,24 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
         raise ConfigError(_omegaconf_line(err)) from None
     validate(cfg)
     return cfg
+
+
+def _drop_null_groups(overrides: list[str]) -> list[str]:
+    """`leader_arm=null` means the robot's default arm (as in conf/config.yaml), so it is
+    dropped; any other `group=null` is a one-line error naming the group's options (Hydra
+    itself raises a ValueError with a traceback)."""
+    out = []
+    for o in overrides:
+        match = re.match(r"^([A-Za-z_]\w*)=(null|None|)$", o)
+        if match and (conf_dir() / match.group(1)).is_dir():
+            group = match.group(1)
+            if group == "leader_arm":
+                continue
+            none = "; modules=[] for none" if group == "modules" else ""
+            raise ConfigError(f"config: {o}: the {group} group needs an option "
+                              f"(available: {', '.join(group_options(group)) or 'none'}{none})")
+        out.append(o)
+    return out
 
 
 def _names_group(overrides: Iterable[str], group: str) -> bool:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 REPRESENTATION_DIMS = {"se2": 3, "joints": None, "gripper": 1, "xyz_rot6d": 9, "pitch_yaw": 2}
 
@@ -26,8 +26,53 @@ def check_range(where: str, value: float, lo: float, hi: float, lo_open: bool = 
         _fail(where, f"{value} is outside {interval}")
 
 
+#: Ranges of numeric fields (as their schema comments give them): field -> (lo, hi, lo_open, hi_open).
+#: A list value is checked element by element.
+_INF = math.inf
+RANGES = {
+    "bus": {"shm_pool_mb": (4, 4096, False, False), "shm_threshold": (1024, 1e9, False, False)},
+    "robot.base": {"max_linear_velocity": (0, 3, True, False), "max_angular_velocity": (0, 6, True, False),
+                   "max_linear_acceleration": (0, 10, True, False), "max_angular_acceleration": (0, 20, True, False),
+                   "max_target_distance": (0, 10, True, False)},
+    "operator.scripted": {"rate_hz": (1, 2000, False, False), "arm_amplitude": (0, 1.5, False, False),
+                          "arm_period": (0, 120, True, False), "base_side": (0, 10, False, False),
+                          "base_speed": (0, 2, True, False), "head_amplitude": (0, 1.5, False, False),
+                          "head_period": (0, 120, True, False), "seed": (0, _INF, False, False)},
+    "task": {"obs_rate_hz": (0, 60, True, False), "max_episode_s": (0, 3600, True, False)},
+    "policy": {"horizon": (1, 256, False, False), "n_action_steps": (1, 256, False, False),
+               "n_obs_steps": (1, 16, False, False), "num_inference_steps": (1, 1000, False, False),
+               "num_train_timesteps": (1, 10000, False, False), "n_layer": (1, 64, False, False),
+               "n_head": (1, 64, False, False), "n_emb": (16, 4096, False, False), "lr": (0, 1, True, False),
+               "batch_size": (1, 4096, False, False), "epochs": (1, 100000, False, False)},
+    "gains": {"haptic_gain": (0, 5, False, False)},
+    "leader_arm": {"dof": (1, 10, False, False)},
+}
+CAMERA_RANGES = {"width": (16, 4096, False, False), "height": (16, 4096, False, False), "rate_hz": (0, 120, True, False)}
+CONTACT_RANGES = {"stiffness": (0, 1e5, False, False), "damping": (0, 1e4, False, False)}
+DYNAMIXEL_BAUDRATES = (57600, 115200, 1000000, 2000000, 3000000, 4000000)  # bit/s the X series supports here
+
+
+def check_ranges(node, where: str, table: dict) -> None:
+    """`check_range` for every field of `node` named in `table`; a null node or field passes."""
+    if node is None:
+        return
+    for key, (lo, hi, lo_open, hi_open) in table.items():
+        value = node.get(key)
+        if OmegaConf.is_list(value) or isinstance(value, (list, tuple)):
+            for i, v in enumerate(value):
+                check_range(f"{where}.{key}[{i}]", v, lo, hi, lo_open, hi_open)
+        else:
+            check_range(f"{where}.{key}", value, lo, hi, lo_open, hi_open)
+
+
 def validate(cfg: DictConfig) -> None:
     _validate_robot(cfg.robot)
+    for where, table in RANGES.items():
+        check_ranges(OmegaConf.select(cfg, where), where, table)
+    for name, arm_scale in cfg.gains.haptic_arm_scale.items():
+        check_range(f"gains.haptic_arm_scale.{name}", arm_scale, 0, 2)
+    if cfg.leader_arm is not None and cfg.leader_arm.baudrate not in DYNAMIXEL_BAUDRATES:
+        _fail("leader_arm.baudrate", f"{cfg.leader_arm.baudrate} is not one of {', '.join(map(str, DYNAMIXEL_BAUDRATES))}")
     bus = cfg.bus
     if bus.mode not in ("peer", "client"):
         _fail("bus.mode", f"'{bus.mode}' is not one of peer, client")
@@ -97,6 +142,7 @@ def _validate_robot(robot: DictConfig) -> None:
             if not (0 <= g.lower < g.upper):
                 _fail(f"{where}.gripper", f"needs 0 <= lower < upper (got {g.lower}, {g.upper})")
             check_range(f"{where}.gripper.home", g.home, g.lower, g.upper)
+            check_range(f"{where}.gripper.max_velocity", g.max_velocity, 0, _INF, lo_open=True)
     if robot.head_group is not None and robot.head_group not in robot.groups:
         _fail("robot.head_group", f"'{robot.head_group}' is not a joint group (groups: {', '.join(robot.groups)})")
     for i, contact in enumerate(robot.contacts):
@@ -106,7 +152,14 @@ def _validate_robot(robot: DictConfig) -> None:
             _fail(f"robot.contacts[{i}].group", f"'{contact.group}' has no wrench sensor (set wrench_sensor: true)")
         if contact.kind != "spring_plane":
             _fail(f"robot.contacts[{i}].kind", f"'{contact.kind}' is not one of spring_plane")
+    for i, contact in enumerate(robot.contacts):
+        check_ranges(contact, f"robot.contacts[{i}]", CONTACT_RANGES)
+        if len(contact.point) != 3 or len(contact.normal) != 3:
+            _fail(f"robot.contacts[{i}]", "point and normal need 3 values each (m, base frame)")
+        if math.hypot(*contact.normal) < 1e-9:
+            _fail(f"robot.contacts[{i}].normal", "is zero: the plane needs a direction into free space")
     for name, cam in robot.cameras.items():
+        check_ranges(cam, f"robot.cameras.{name}", CAMERA_RANGES)
         if cam.mount != "base" and cam.mount not in robot.groups:
             _fail(f"robot.cameras.{name}.mount", f"'{cam.mount}' is neither 'base' nor a joint group")
     for i, seg in enumerate(robot.action):

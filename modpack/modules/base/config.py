@@ -14,7 +14,7 @@ class ScriptedPhoneConfig:
     """The simulated operator and phone used when operator=scripted (walk speed and square side
     come from operator.scripted.base_speed / base_side)."""
 
-    operator_offset: Optional[List[float]] = None  # m, the simulated operator's true p_u (mount frame); null: the p_u the module uses
+    operator_offset: Optional[List[float]] = None  # m, the simulated operator's true p_u (mount frame), 3 values, |p_u| <= 1; null: the p_u the module uses
     start_pose: List[float] = field(default_factory=lambda: [0.2, -0.1, 0.6])  # (m, m, rad) operator start x, y, heading in the WebXR session frame (robot axes); any values
     walk_acceleration: float = 0.4  # m/s^2, speed-up and slow-down on each side of the square; (0, 5]
     turn_rate: float = 1.2  # rad/s, turning speed at the corners; (0, 6]
@@ -31,8 +31,8 @@ class BaseModuleConfig:
     rate_hz: float = 60.0  # Hz, base target publication; [10, 500]
     timeout: float = 0.1  # s, no phone pose for this long and the base target becomes the base's pose; (0, 2]
     device_model: str = "iphone17"  # phone model, selects the device offset p_d from the table (`modpack calibrate webxr --list-models`)
-    device_offset: Optional[List[float]] = None  # m, p_d override (x, y, z in the device frame: x out of the rear camera, y screen-left, z screen-up); null uses the table
-    mount_rotation: List[float] = field(default_factory=lambda: [90.0, 0.0, 180.0])  # deg, R_m: the mount frame (operator axes) in the device frame, intrinsic x-y-z Euler angles; default: landscape, rear camera facing backward
+    device_offset: Optional[List[float]] = None  # m, p_d override (x, y, z in the device frame: x out of the rear camera, y screen-left, z screen-up), each within 0.5 m; null uses the table
+    mount_rotation: List[float] = field(default_factory=lambda: [90.0, 0.0, 180.0])  # deg, R_m: the mount frame (operator axes) in the device frame, intrinsic x-y-z Euler angles, 3 values; default: landscape, rear camera facing backward
     operator_offset: List[float] = field(default_factory=lambda: [0.30, 0.0, 0.0])  # m, p_u (mount frame: x forward, y left, z up) used when no calibration file exists; |p_u| <= 1
     calibration: Optional[str] = "~/.config/modpack/webxr_calibration.yaml"  # path of the p_u calibration file (`modpack calibrate webxr` writes it); null ignores files
     host: str = "0.0.0.0"  # address the phone page is served on (the phone must reach it over Wi-Fi)
