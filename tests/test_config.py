@@ -83,6 +83,7 @@ BAD = [
     (["leader_arm.baudrate=12"], "leader_arm.baudrate: 12 is not one of 57600"),
     (["robot=rby1m", "robot.contacts.0.stiffness=-1"], "robot.contacts[0].stiffness: -1.0 is outside [0, 100000.0]"),
     (["task=cloth", "task.obs_rate_hz=-1"], "task.obs_rate_hz: -1.0 is outside (0, 60]"),
+    (["robot.groups.left_arm.gripper=null"], "names a gripper, but group 'left_arm' has none"),
 ]
 
 

@@ -169,6 +169,8 @@ def _validate_robot(robot: DictConfig) -> None:
         source_group = seg.source.split(".")[0]
         if seg.source not in ("base", "head_pose") and source_group not in robot.groups:
             _fail(where, f"source '{seg.source}' is neither base, head_pose nor a joint group")
+        if seg.source.endswith(".gripper") and robot.groups[source_group].gripper is None:
+            _fail(where, f"source '{seg.source}' names a gripper, but group '{source_group}' has none")
         expected = REPRESENTATION_DIMS[seg.representation]
         if expected is None:
             expected = len(robot.groups[source_group].joints)
