@@ -26,7 +26,6 @@ from typing import Optional, Sequence
 import numpy as np
 from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PortHandler
 from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
-from fastcrc.crc16 import umts as _crc16_umts
 
 from modpack.leader import dxl
 from modpack.leader.dxl import LeaderMotors, ServoRow
@@ -96,10 +95,10 @@ class _PacketHandler(Protocol2PacketHandler):
     def updateCRC(self, crc_accum, data_blk_ptr, data_blk_size):
         if crc_accum:
             return super().updateCRC(crc_accum, data_blk_ptr, data_blk_size)
-        return _crc16_umts(bytes(data_blk_ptr[:data_blk_size]))
+        return dxl.crc16(data_blk_ptr[:data_blk_size])
 
     def removeStuffing(self, packet):
-        if b"\xff\xff\xfd\xfd" in bytes(packet[5:]):
+        if dxl.STUFFED_MARK in bytes(packet[5:]):
             return super().removeStuffing(packet)
         return packet  # what the SDK's pass returns when there is nothing to remove
 

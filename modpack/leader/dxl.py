@@ -1,5 +1,6 @@
 """What the driver and the emulator share about Dynamixel X-series servos: Protocol 2.0
-control-table addresses and units, and the generated `motors.yaml` read into typed rows.
+control-table addresses and units, the packet CRC and byte-stuffing marker, and the generated
+`motors.yaml` read into typed rows.
 
 Addresses and units are ROBOTIS' X-series control table (e-manual, "Control Table"): every
 catalog model (XL330, XC330, XL430, XM430, XM540) uses the same layout; models without
@@ -15,6 +16,18 @@ from pathlib import Path
 from typing import Optional
 
 import yaml
+from fastcrc.crc16 import umts as _crc16_umts
+
+# ---- packets
+HEADER_MARK = b"\xff\xff\xfd"  # FF FF FD starts a packet; inside one it is sent as FF FF FD FD
+STUFFED_MARK = b"\xff\xff\xfd\xfd"
+
+
+def crc16(data) -> int:
+    """The packet CRC: CRC-16 with polynomial 0x8005, MSB first, initial value 0 and no final
+    xor, the one ROBOTIS specifies (catalogued as CRC-16/UMTS, check value 0xFEE8), in native
+    code (fastcrc): the SDK's pure-Python loop costs 4.5 us a packet."""
+    return _crc16_umts(bytes(data))
 
 # ---- control table (address, size in bytes)
 MODEL_NUMBER = (0, 2)

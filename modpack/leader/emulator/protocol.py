@@ -9,7 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from fastcrc.crc16 import umts as _umts
+from modpack.leader import dxl
+from modpack.leader.dxl import crc16
 
 HEADER = b"\xff\xff\xfd\x00"
 BROADCAST_ID = 0xFE
@@ -21,23 +22,14 @@ STATUS, SYNC_READ, SYNC_WRITE, FAST_SYNC_READ, BULK_READ, BULK_WRITE = 0x55, 0x8
 ERR_RESULT_FAIL, ERR_INSTRUCTION, ERR_CRC, ERR_DATA_RANGE, ERR_DATA_LENGTH, ERR_DATA_LIMIT, ERR_ACCESS = range(1, 8)
 
 
-def crc16(data: bytes) -> int:
-    """The packet CRC: CRC-16 with polynomial 0x8005, MSB first, initial value 0 and no final
-    xor, the one ROBOTIS specifies (catalogued as CRC-16/UMTS, check value 0xFEE8)."""
-    return _umts(bytes(data))
-
-
-_MARK, _STUFFED = b"\xff\xff\xfd", b"\xff\xff\xfd\xfd"
-
-
 def stuff(payload: bytes) -> bytes:
     """Insert FD after every FF FF FD in the part after the header (the pattern starts with FF,
     so an inserted FD never begins a new one and one left-to-right replace is exact)."""
-    return bytes(payload).replace(_MARK, _STUFFED)
+    return bytes(payload).replace(dxl.HEADER_MARK, dxl.STUFFED_MARK)
 
 
 def unstuff(payload: bytes) -> bytes:
-    return bytes(payload).replace(_STUFFED, _MARK)
+    return bytes(payload).replace(dxl.STUFFED_MARK, dxl.HEADER_MARK)
 
 
 def build_packet(dxl_id: int, instruction: int, params: bytes) -> bytes:
