@@ -137,6 +137,14 @@ def test_config_show_resolves():
     assert "name: arx5" in proc.stdout and "arms:" in proc.stdout and "rate_hz: 60.0" in proc.stdout
 
 
+@pytest.mark.parametrize("resolve,shown", [(True, "label: arx5"), (False, "label: ${robot.name}")])
+def test_config_show_resolves_interpolations_only_when_asked(resolve, shown):
+    args = ["config", "show", "robot=arx5", "+extras.label=${robot.name}", "--plain"] + (["--resolve"] if resolve else [])
+    proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", *args], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert shown in proc.stdout
+
+
 def test_help_lists_stages():
     proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "--help"], capture_output=True, text=True, timeout=60)
     for stage in ("teleop", "config", "bench"):
