@@ -152,7 +152,6 @@ def _validate_robot(robot: DictConfig) -> None:
             _fail(f"robot.contacts[{i}].group", f"'{contact.group}' has no wrench sensor (set wrench_sensor: true)")
         if contact.kind != "spring_plane":
             _fail(f"robot.contacts[{i}].kind", f"'{contact.kind}' is not one of spring_plane")
-    for i, contact in enumerate(robot.contacts):
         check_ranges(contact, f"robot.contacts[{i}]", CONTACT_RANGES)
         if len(contact.point) != 3 or len(contact.normal) != 3:
             _fail(f"robot.contacts[{i}]", "point and normal need 3 values each (m, base frame)")
