@@ -73,3 +73,24 @@ class ImportsTorch(LoopProcess):
 
     def step(self, now: float) -> None:
         pass
+
+
+class RealtimeProbe(LoopProcess):
+    """A realtime loop that reports, as its status, what the kernel says is in force while it
+    runs: the CPU wake-up latency (us, PM QoS device) and its own thread's slice (us)."""
+
+    realtime = True
+
+    def __init__(self, cfg, bus, name, options=None):
+        super().__init__(cfg, bus, name, options)
+        self.rate_hz = 50.0
+        self.seen = "unread"
+
+    def step(self, now: float) -> None:
+        from modpack.runtime.realtime import thread_slice_us
+        from tests.realtime_probe import effective_latency_us
+
+        self.seen = f"{effective_latency_us()} {thread_slice_us()}"
+
+    def status(self) -> str:
+        return f"in force {self.seen}"

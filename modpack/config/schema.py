@@ -223,6 +223,13 @@ class BusConfig:
     ready_timeout: float = 30.0  # s, how long the supervisor waits for every process to be ready; (0, 600]
 
 
+# --------------------------------------------------------------------------- real time
+@dataclass
+class RealtimeConfig:
+    cpu_wake_latency_us: Optional[int] = 0  # us, while a control loop (arms, bridge) runs, no CPU enters an idle state slower than this to leave (PM QoS, /dev/cpu_dma_latency; needs root or a udev rule, else the loop runs without it); 0 keeps idle CPUs polling (steadiest, more power); null asks nothing; [0, 100000]
+    cpu_slice_us: Optional[int] = 100  # us, scheduler time slice a control loop's thread (and the leader emulator) asks for (sched_setattr, Linux 6.12+ EEVDF, no privilege needed): a short slice lets a waking loop preempt a busy process at once; null keeps the kernel's; [100, 100000]
+
+
 # --------------------------------------------------------------------------- top level
 @dataclass
 class ModpackConfig:
@@ -234,6 +241,7 @@ class ModpackConfig:
     policy: Optional[PolicyConfig] = None  # policy=diffusion
     operator: OperatorConfig = MISSING  # operator=hardware | scripted
     bus: BusConfig = MISSING  # bus=local
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)  # what control loops ask of the operating system
     duration: Optional[float] = None  # s, stop the stage after this long; null runs until Ctrl-C; (0, 86400]
     dashboard: bool = True  # show the live dashboard while running
     extras: Dict[str, Any] = field(default_factory=dict)  # free-form settings of third-party modules

@@ -30,6 +30,7 @@ def check_range(where: str, value: float, lo: float, hi: float, lo_open: bool = 
 #: A list value is checked element by element.
 _INF = math.inf
 RANGES = {
+    "realtime": {"cpu_wake_latency_us": (0, 100000, False, False), "cpu_slice_us": (100, 100000, False, False)},
     "bus": {"shm_pool_mb": (4, 4096, False, False), "shm_threshold": (1024, 1e9, False, False)},
     "robot.base": {"max_linear_velocity": (0, 3, True, False), "max_angular_velocity": (0, 6, True, False),
                    "max_linear_acceleration": (0, 10, True, False), "max_angular_acceleration": (0, 20, True, False),
@@ -63,6 +64,12 @@ def check_ranges(node, where: str, table: dict) -> None:
                 check_range(f"{where}.{key}[{i}]", v, lo, hi, lo_open, hi_open)
         else:
             check_range(f"{where}.{key}", value, lo, hi, lo_open, hi_open)
+
+
+def check_choice(where: str, value, choices) -> None:
+    """One line when `value` is not one of `choices`."""
+    if value not in choices:
+        _fail(where, f"{value!r} is not one of {', '.join(map(str, choices))}")
 
 
 def validate(cfg: DictConfig) -> None:

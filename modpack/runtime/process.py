@@ -23,6 +23,7 @@ from modpack.bus import Bus, BusSettings
 from modpack.bus.keys import STATS_PREFIX
 from modpack.bus.messages import ProcessStats
 from modpack.runtime.pacing import RatePacer
+from modpack.runtime.realtime import Realtime
 
 STATS_PERIOD = 0.5  # s between ProcessStats messages
 
@@ -41,6 +42,9 @@ class LoopProcess:
     #: Control processes must stay free of torch (import time, memory, GIL-heavy threads);
     #: only a policy-inference process may set this.
     allows_torch: ClassVar[bool] = False
+    #: A control loop that must wake on time makes the `realtime` config's requests (CPU wake-up
+    #: latency, scheduler slice; runtime/realtime.py) while it runs; `realtime_requests` are they.
+    realtime: ClassVar[bool] = False
 
     def __init__(self, cfg: DictConfig, bus: Bus, name: str, options: dict | None = None):
         self.cfg = cfg
@@ -48,6 +52,7 @@ class LoopProcess:
         self.name = name
         self.options = dict(options or {})  # per-process settings chosen by the supervisor
         self.rate_hz: float = 100.0
+        self.realtime_requests: Realtime | None = None  # set by the worker for realtime loops
 
     def setup(self) -> None:
         """Connect devices and declare streams; the process is 'ready' when this returns."""
@@ -92,10 +97,13 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
     pacer: RatePacer | None = None
     stats_pub = None
     code = 0
+    requests = None
     try:
         bus = Bus(bus_settings, name)
         stats_pub = bus.publisher(f"{STATS_PREFIX}/{name}", ProcessStats)
         loop = import_target(target)(cfg, bus, name, options)
+        if loop.realtime:
+            requests = loop.realtime_requests = Realtime.from_config(cfg.get("realtime")).open()
         loop.setup()
         _check_no_torch(loop)
         pacer = RatePacer(loop.rate_hz)
@@ -130,12 +138,20 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
                 _publish_stats(stats_pub, loop, pacer, bus, time.monotonic(), final=True)
                 time.sleep(0.1)  # let the final stats leave before the session closes
             bus.close()
+        if requests is not None:
+            requests.close()
     raise SystemExit(code)
 
 
 def _check_no_torch(loop: LoopProcess) -> None:
     if not loop.allows_torch and "torch" in sys.modules:
         raise FatalError(f"torch was imported into the control process '{loop.name}'")
+
+
+def _realtime_note(loop: LoopProcess) -> str:
+    """The realtime requests, on the dashboard only when one was not granted."""
+    requests = loop.realtime_requests
+    return f"; {requests.describe()}" if requests is not None and requests.refused else ""
 
 
 def _publish_stats(pub, loop: LoopProcess, pacer: RatePacer, bus: Bus, now: float, final: bool = False) -> None:
@@ -152,5 +168,5 @@ def _publish_stats(pub, loop: LoopProcess, pacer: RatePacer, bus: Bus, now: floa
         overruns=pacer.overruns,
         ticks=pacer.ticks,
         streams=json.dumps(streams),
-        status=("final: " if final else "") + loop.status(),
+        status=("final: " if final else "") + loop.status() + _realtime_note(loop),
     ))

@@ -1,0 +1,94 @@
+"""The realtime requests of control loops (runtime/realtime.py): the CPU wake-up latency (what
+it writes, that it is withdrawn on close), the scheduler slice (granted and given back), that a
+refusal is one line and not an error, and that the worker makes both for a realtime loop exactly
+while that loop runs (real processes, the kernel's own answers)."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+
+from modpack.config import compose
+from modpack.runtime import realtime as rt
+from modpack.runtime.process import LoopProcess, _realtime_note
+from modpack.runtime.realtime import Realtime, WakeLatency
+from modpack.runtime.supervisor import ProcessSpec, Supervisor
+from tests.realtime_probe import effective_latency_us, readable
+
+slices = pytest.mark.skipif(rt.request_slice(200) is not None, reason="this kernel takes no slice request")
+rt.reset_slice()
+
+
+def test_writes_the_request_as_a_native_s32_and_closes_on_exit(tmp_path):
+    device = tmp_path / "qos"
+    device.write_bytes(b"")
+    with WakeLatency(25, device=str(device)) as wake:
+        assert wake.held and wake.refused is None
+        assert "held at 25 us" in wake.describe()
+    assert not wake.held
+    assert struct.unpack("=i", device.read_bytes()) == (25,)
+    wake.close()  # twice is fine
+
+
+def test_no_request_opens_nothing(tmp_path):
+    wake = WakeLatency(None, device=str(tmp_path / "absent")).open()
+    assert not wake.held and wake.refused is None
+    assert wake.describe() == "no wake-up latency request"
+    requests = Realtime(None, None).open()
+    assert not requests.refused
+    assert requests.describe() == "no wake-up latency request; no slice request"
+
+
+def test_a_refused_request_says_why_and_the_loop_note_shows_it(tmp_path):
+    requests = Realtime(0, None)
+    requests.wake = WakeLatency(0, device=str(tmp_path / "absent"))
+    requests.open()
+    assert requests.refused
+    assert "No such file" in requests.wake.refused
+    loop = LoopProcess.__new__(LoopProcess)
+    loop.realtime_requests = requests
+    assert _realtime_note(loop).startswith("; CPU wake-up latency not held (")
+    loop.realtime_requests = Realtime(None, None).open()
+    assert _realtime_note(loop) == ""  # nothing refused: nothing to say
+
+
+def test_bad_values_are_refused():
+    with pytest.raises(ValueError):
+        WakeLatency(-1).open()
+    with pytest.raises(ValueError):
+        rt.request_slice(0)
+
+
+@pytest.mark.skipif(not readable(), reason="the PM QoS device needs root here")
+def test_wake_latency_is_in_force_while_held_and_withdrawn_after():
+    before = effective_latency_us()
+    with WakeLatency(3):
+        assert effective_latency_us() <= 3
+    assert effective_latency_us() == before
+
+
+@slices
+def test_slice_is_granted_to_this_thread_and_given_back():
+    before = rt.thread_slice_us()  # the kernel's own
+    assert before != 150
+    with Realtime(None, 150) as requests:
+        assert not requests.refused
+        assert rt.thread_slice_us() == 150
+        assert "150 us scheduler slice" in requests.describe()
+    assert rt.thread_slice_us() == before
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not readable(), reason="the PM QoS device needs root here")
+@slices
+def test_worker_makes_the_configured_requests_while_a_realtime_loop_runs(port):
+    before = effective_latency_us()
+    cfg = compose([f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=20",
+                   "realtime.cpu_wake_latency_us=7", "realtime.cpu_slice_us=300"])
+    report = Supervisor(cfg, [ProcessSpec("probe", "tests.procs:RealtimeProbe")]).run(duration=1.5)
+    assert report.ok, report.failures
+    latency, slice_us = report.stats["probe"].status.split("in force ")[-1].split()
+    assert int(latency) <= 7
+    assert float(slice_us) == 300
+    assert effective_latency_us() == before  # withdrawn when the loop ended
