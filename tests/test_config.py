@@ -76,9 +76,11 @@ BAD = [
     (["~robot"], "missing value for 'robot'"),
     # ranges the schema comments give, each a one-line error (a zero rate would divide by zero later)
     (["bus.shm_pool_mb=0"], "bus.shm_pool_mb: 0 is outside [4, 4096]"),
+    (["realtime.cpu_wake_latency_us=-5"], "realtime.cpu_wake_latency_us: -5 is outside [0, 100000]"),
     (["robot.cameras.head.rate_hz=0"], "robot.cameras.head.rate_hz: 0.0 is outside (0, 120]"),
     (["operator=scripted", "operator.scripted.rate_hz=0"], "operator.scripted.rate_hz: 0.0 is outside [1, 2000]"),
     (["modules=[arms]", "modules.arms.comm_retries=-5"], "modules.arms.comm_retries: -5 is outside [0, 100]"),
+    (["modules=[arms]", "modules.arms.sync_read=quick"], "modules.arms.sync_read: 'quick' is not one of auto, fast, plain"),
     (["modules=[haptics]", "modules.haptics.wrench_timeout=-5"], "modules.haptics.wrench_timeout: -5.0 is outside (0, 1]"),
     (["leader_arm.baudrate=12"], "leader_arm.baudrate: 12 is not one of 57600"),
     (["robot=rby1m", "robot.contacts.0.stiffness=-1"], "robot.contacts[0].stiffness: -1.0 is outside [0, 100000.0]"),

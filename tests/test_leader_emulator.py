@@ -61,6 +61,9 @@ def test_driver_packet_handler_agrees_with_the_sdk(params):
     packet = list(p.status_packet(3, 0, params))
     assert ours.updateCRC(0, packet, len(packet) - 2) == sdk.updateCRC(0, packet, len(packet) - 2)
     assert ours.removeStuffing(list(packet)) == sdk.removeStuffing(list(packet))
+    length = len(params) + 3  # an instruction packet, CRC still zero, as txPacket hands it over
+    tx = [0xFF, 0xFF, 0xFD, 0x00, 0xFE, length & 0xFF, length >> 8, 0x83, *params, 0, 0]
+    assert ours.addStuffing(list(tx)) == sdk.addStuffing(list(tx))
 
 
 def test_header_inside_payload_is_stuffed():
@@ -85,6 +88,12 @@ def _emulator_process():
 def emulator(_emulator_process):
     _emulator_process.reset()  # power-cycled between tests: no fault carries over
     return _emulator_process
+
+
+@pytest.fixture(params=["fast", "plain"])
+def sync_read(request):
+    """Each fault test runs with the loop's read as Fast Sync Read and as plain Sync Read."""
+    return request.param
 
 
 def _driver(emu, motors, **kw):
@@ -116,8 +125,9 @@ def test_sdk_ping_read_write_on_the_pty(emulator, motors):
         port.closePort()
 
 
-def test_driver_configures_servos_and_reads_the_pose(emulator, motors):
-    with _driver(emulator, motors) as drv:
+def test_driver_configures_servos_and_reads_the_pose(emulator, motors, sync_read):
+    with _driver(emulator, motors, sync_read=sync_read) as drv:
+        assert drv.fast == (sync_read == "fast")
         reading = drv.read()
         drv.write_currents(np.zeros(len(drv.actuated_rows)))
         state = emulator.state("left_arm")
@@ -138,13 +148,19 @@ def test_gravity_current_written_over_the_bus_holds_the_arm(emulator, motors):
     limits = JointLimits.build([j.actuated for j in motors.joints], [j.torque_per_current for j in motors.joints],
                                [j.current_limit_ma for j in motors.joints], damping=[0.1] * 6)
     ctl = ArmController(LeaderModel(motors.urdf), limits)
-    with _driver(emulator, motors) as drv:
-        start = drv.read().position[:6]
-        t_end = time.monotonic() + 2.0
+    def hold(drv, seconds):
+        t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
             r = drv.read()
             drv.write_currents(ctl.step(r.position[:6], r.velocity[:6], 0.002)[limits.actuated])
             time.sleep(0.002)
+
+    with _driver(emulator, motors) as drv:
+        # the arm falls with torque off from power-up until open() is done (a few ms, longer on
+        # a loaded machine): let compensation catch it, then measure what it holds
+        hold(drv, 0.3)
+        start = drv.read().position[:6]
+        hold(drv, 2.0)
         end = drv.read().position[:6]
     assert np.degrees(np.max(np.abs(end - start)[limits.actuated])) < 2.0
 
@@ -177,18 +193,18 @@ def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, motors):
     assert state["dropped_time"] < 0.2 * elapsed  # integrated, not skipped (starved, it skips over a third)
 
 
-def test_dropped_replies_are_retried(emulator, motors):
-    with _driver(emulator, motors, retries=3) as drv:
+def test_dropped_replies_are_retried(emulator, motors, sync_read):
+    with _driver(emulator, motors, sync_read=sync_read, retries=3) as drv:
         emulator.inject("left_arm", "drop", count=2)
         drv.read()
         assert drv.stats.retries >= 1
         assert emulator.state("left_arm")["counters"]["dropped"] == 2
 
 
-def test_requested_read_is_collected_and_retried(emulator, motors):
+def test_requested_read_is_collected_and_retried(emulator, motors, sync_read):
     """request() then read(), as the module does for two arms: a dropped reply to the request
     sent early is retried like any other."""
-    with _driver(emulator, motors, retries=3) as drv:
+    with _driver(emulator, motors, sync_read=sync_read, retries=3) as drv:
         before = drv.read().position
         emulator.inject("left_arm", "drop", count=1)
         drv.request()
@@ -198,16 +214,16 @@ def test_requested_read_is_collected_and_retried(emulator, motors):
         assert reading.bus_time > 0
 
 
-def test_crc_errors_are_retried(emulator, motors):
-    with _driver(emulator, motors, retries=3) as drv:
+def test_crc_errors_are_retried(emulator, motors, sync_read):
+    with _driver(emulator, motors, sync_read=sync_read, retries=3) as drv:
         emulator.inject("left_arm", "crc", count=2)
         drv.read()
         assert drv.stats.retries >= 1
         assert emulator.state("left_arm")["counters"]["corrupted"] == 2
 
 
-def test_lost_bus_stops_after_bounded_retries(emulator, motors):
-    with _driver(emulator, motors, retries=2) as drv:
+def test_lost_bus_stops_after_bounded_retries(emulator, motors, sync_read):
+    with _driver(emulator, motors, sync_read=sync_read, retries=2) as drv:
         emulator.inject("left_arm", "drop_probability", probability=1.0)
         started = time.monotonic()
         with pytest.raises(BusLost, match=r"left_arm leader: no valid reply from servo 1 \(joint 1, .*3 tries"):
@@ -215,15 +231,15 @@ def test_lost_bus_stops_after_bounded_retries(emulator, motors):
         assert time.monotonic() - started < 1.0  # 3 tries of a 34 ms packet timeout each, then stop
 
 
-def test_silent_servo_is_named(emulator, motors):
-    with _driver(emulator, motors, retries=1) as drv:
+def test_silent_servo_is_named(emulator, motors, sync_read):
+    with _driver(emulator, motors, sync_read=sync_read, retries=1) as drv:
         emulator.inject("left_arm", "silent", id=3)
         with pytest.raises(BusLost, match=r"servo 3 \(joint 3, XM430-W350-T\)"):
             drv.read()
 
 
-def test_overload_alert_turns_torque_off_and_names_the_servo(emulator, motors):
-    drv = _driver(emulator, motors).open()
+def test_overload_alert_turns_torque_off_and_names_the_servo(emulator, motors, sync_read):
+    drv = _driver(emulator, motors, sync_read=sync_read).open()
     try:
         emulator.inject("left_arm", "overload", id=2)
         time.sleep(0.05)
@@ -290,3 +306,106 @@ def test_modpack_leader_emulate_serves_any_sdk_client():
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=20)
     assert "stopped" in out
+
+
+# ---------------------------------------------------------------------- Fast Sync Read
+
+class _BytesPort:
+    """Just enough of a PortHandler for the SDK's receive path: serves `data`, then nothing."""
+
+    def __init__(self, data: bytes):
+        self.data, self.is_using = bytearray(data), True
+
+    def readPort(self, length):
+        out, self.data = bytes(self.data[:length]), self.data[length:]
+        return list(out)
+
+    def isPacketTimeout(self):
+        return not self.data
+
+
+_block_data = st.lists(st.sampled_from([0x00, 0x12, 0xFD, 0xFF]), min_size=10, max_size=10).map(bytes)
+
+
+@given(st.lists(st.tuples(st.integers(0, 252), st.sampled_from([0, 0x80, 0x07]), _block_data), min_size=1, max_size=8))
+def test_fast_status_packet_parses_in_the_sdk_and_every_block_crc_holds(blocks):
+    """The emulator's Fast Sync Read answer: one packet the SDK's own receive path accepts (its
+    CRC is the last block's), nothing stuffed even in FF FF FD runs, and each block's CRC
+    covering the packet up to it, from the header the driver rebuilds (dxl.fast_status_head)."""
+    from modpack.leader.driver import _PacketHandler
+
+    packet = p.fast_status_packet(blocks)
+    size = 14
+    data, result, _ = _PacketHandler().fastSyncReadRx(_BytesPort(packet), p.BROADCAST_ID, len(blocks) * size)
+    assert result == COMM_SUCCESS
+    raw = bytes(data)
+    head = dxl.fast_status_head(len(blocks) * size)
+    assert packet.startswith(head)
+    for k, (dxl_id, error, block) in enumerate(blocks):
+        at = k * size
+        assert raw[at:at + 12] == bytes([error, dxl_id]) + block  # not stuffed
+        assert dxl.crc16(head + raw[:at + 12]) == int.from_bytes(raw[at + 12:at + 14], "little")
+
+
+def test_driver_rejects_a_fast_block_with_a_bad_crc_or_a_wrong_id(motors):
+    """A flipped bit inside the packet that the SDK's one CRC still passes (it sits in a block
+    CRC the SDK does not check) is caught by the driver; so is a block from the wrong servo."""
+    from modpack.leader.driver import _PacketHandler
+
+    drv = LeaderDriver("left_arm", "/dev/null", motors, 4_000_000,
+                       [j.current_limit_ma if j.actuated else None for j in motors.joints])
+    ids = [r.bus_id for r in motors.servos]
+    blocks = [(i, 0, bytes(10)) for i in ids]
+    drv.ph = _PacketHandler()
+    drv.port = _BytesPort(p.fast_status_packet(blocks))
+    assert drv._collect_fast().position.shape == (len(ids),)
+    packet = bytearray(p.fast_status_packet(blocks))
+    packet[8 + 12] ^= 0x01  # first block's CRC
+    crc = dxl.crc16(bytes(packet[:-2]))
+    packet[-2:] = crc.to_bytes(2, "little")  # the packet's own CRC made to match again
+    drv.port = _BytesPort(bytes(packet))
+    assert drv._collect_fast() == "bad CRC in the Fast Sync Read block of servo 1 (joint 1, XL330-M288-T)"
+    swapped = [blocks[1], blocks[0], *blocks[2:]]
+    drv.port = _BytesPort(p.fast_status_packet(swapped))
+    assert "block 1 is from servo 2" in drv._collect_fast()
+
+
+def test_fast_and_plain_sync_read_agree(emulator, motors):
+    with _driver(emulator, motors, sync_read="auto") as drv:
+        assert drv.fast and drv.read_note == "Fast Sync Read"
+        fast = drv.read()
+        drv.fast = False
+        plain = drv.read()
+    np.testing.assert_allclose(fast.position, plain.position, atol=0.02)
+    np.testing.assert_allclose(fast.current, plain.current, atol=1e-9)
+
+
+def test_return_delay_time_is_set_to_zero(emulator, motors):
+    port = PortHandler(emulator.ports["left_arm"])
+    ph = PacketHandler(2.0)
+    assert port.openPort() and port.setBaudRate(4_000_000)
+    try:
+        assert ph.read1ByteTxRx(port, 1, dxl.RETURN_DELAY[0])[0] == 250  # the factory's
+    finally:
+        port.closePort()
+    with _driver(emulator, motors) as drv:
+        assert [drv._read(r.bus_id, dxl.RETURN_DELAY, "return delay") for r in motors.servos] == [0] * len(motors.servos)
+
+
+@pytest.fixture(scope="module")
+def old_firmware():
+    options = EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": Q0}, fast_sync_read=False)
+    with EmulatorProcess(options) as emu:
+        yield emu
+
+
+def test_firmware_without_fast_sync_read_falls_back_or_is_refused(old_firmware, motors):
+    with _driver(old_firmware, motors, sync_read="auto") as drv:
+        assert not drv.fast
+        assert drv.read_note.startswith("Sync Read (Fast Sync Read not answered: no valid Fast Sync Read reply")
+        np.testing.assert_allclose(drv.read().position[:6], old_firmware.state("left_arm")["q"], atol=0.01)
+        assert drv.stats.retries == 0  # the trial at start is not a retry of the loop
+    with pytest.raises(Exception, match=r"left_arm leader: no valid Fast Sync Read reply .*firmware may predate "
+                                        r"Fast Sync Read.*modules.arms.sync_read=plain"):
+        _driver(old_firmware, motors, sync_read="fast").open()
+    assert not any(old_firmware.state("left_arm")["torque_on"])  # refused before torque went on

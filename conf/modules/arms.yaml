@@ -13,6 +13,7 @@ arms:
   comm_retries: 3
   current_limits: leader     # leader: leader_arms/<name>/motors.yaml (sized to hold the generated arm); gains: the preset's table (paper's arm)
   bus_watchdog: 0.1
+  sync_read: auto           # auto: Fast Sync Read when the servos answer it at start; fast: require it; plain: one status packet per servo
   latency_timer: 4.0
   calibration_dir: ~/.modpack/calibration
   gripper_travel: 0.6

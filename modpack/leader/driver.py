@@ -1,14 +1,21 @@
 """The leader-arm servo bus driver: dynamixel-sdk, Protocol 2.0, one bus per arm.
 
 Per tick: one group sync read of Present Current, Velocity and Position (addresses 126..135)
-from every servo, one group sync write of Goal Current to the actuated joints. At start it
-checks each servo's model number against motors.yaml, turns torque off, sets Operating Mode
-(0 current for actuated joints, 5 current-based position for the gripper trigger), writes the
-Current Limit register from the configured limits and arms the Bus Watchdog, so a servo stops
-by itself when the PC stops talking. Every status packet's error byte is checked: a hardware
-alert raises `ServoAlert` naming the servo and the reason; a failed transaction is retried
-`retries` times, then `BusLost` stops the run. `close()` (also from `with`) sets goal current
-to zero and torque off on every servo, on every exit path.
+from every servo, one group sync write of Goal Current to the actuated joints. The read is a
+Fast Sync Read (one status packet for the whole bus, each servo appending its block) when
+`sync_read` allows it and the servos answer it at start (firmware new enough: XL330 v46 and
+later); otherwise the plain Sync Read, one status packet per servo. A failed read is retried
+with the plain Sync Read, whose packet per servo names the servo that does not answer.
+
+At start it checks each servo's model number against motors.yaml, turns torque off, sets
+Return Delay Time to 0 (the factory's 500 us before every status packet would add up to 3.5 ms
+a plain Sync Read on seven servos), sets Operating Mode (0 current for actuated joints, 5
+current-based position for the gripper trigger), writes the Current Limit register from the
+configured limits and arms the Bus Watchdog, so a servo stops by itself when the PC stops
+talking. Every status packet's error byte is checked: a hardware alert raises `ServoAlert`
+naming the servo and the reason; a failed transaction is retried `retries` times, then
+`BusLost` stops the run. `close()` (also from `with`) sets goal current to zero and torque off
+on every servo, on every exit path.
 
 The SDK's receive loop polls the port without sleeping; `_WaitingPort` waits in select()
 instead, so the control process does not spin on the GIL while the servos answer.
@@ -24,7 +31,7 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
-from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PortHandler
+from dynamixel_sdk import BROADCAST_ID, COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PortHandler
 from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 
 from modpack.leader import dxl
@@ -87,10 +94,10 @@ class _WaitingPort(PortHandler):
 
 
 class _PacketHandler(Protocol2PacketHandler):
-    """The SDK's Protocol 2.0 packet handler with its two per-byte Python loops done natively:
+    """The SDK's Protocol 2.0 packet handler with its per-byte Python loops done natively:
     the packet CRC (the SDK rebuilds a 256-entry table and loops per byte, every packet; the
-    same CRC-16/UMTS through fastcrc), and the unstuffing pass when a status packet holds no
-    FF FF FD FD at all (nearly always; otherwise the SDK's own pass runs)."""
+    same CRC-16/UMTS through fastcrc), and the stuffing and unstuffing passes when a packet
+    holds no FF FF FD (FD) at all (nearly always; otherwise the SDK's own pass runs)."""
 
     def updateCRC(self, crc_accum, data_blk_ptr, data_blk_size):
         if crc_accum:
@@ -101,6 +108,11 @@ class _PacketHandler(Protocol2PacketHandler):
         if dxl.STUFFED_MARK in bytes(packet[5:]):
             return super().removeStuffing(packet)
         return packet  # what the SDK's pass returns when there is nothing to remove
+
+    def addStuffing(self, packet):
+        if dxl.HEADER_MARK in bytes(packet[5:]):
+            return super().addStuffing(packet)
+        return packet  # unchanged, as the SDK's pass leaves it when there is nothing to stuff
 
 
 @dataclass
@@ -125,13 +137,22 @@ class DriverStats:
     write_time: float = 0.0
 
 
+SYNC_READ_MODES = ("auto", "fast", "plain")
+FAST_TRIALS = 3  # Fast Sync Reads that must all succeed at start before the loop relies on it
+
+
 class LeaderDriver:
     """One leader arm on one serial port."""
 
     def __init__(self, arm: str, port: str, motors: LeaderMotors, baudrate: int,
                  current_limits_ma: Sequence[Optional[float]], gripper_limit_ma: Optional[float] = None,
                  watchdog_s: float = 0.1, retries: int = 3, latency_ms: float = 4.0,
-                 gripper_goal: Optional[float] = None):
+                 gripper_goal: Optional[float] = None, sync_read: str = "auto"):
+        if sync_read not in SYNC_READ_MODES:
+            raise DriverError(f"{arm} leader: sync_read must be one of {', '.join(SYNC_READ_MODES)}, not {sync_read!r}")
+        self.sync_read = sync_read  # auto: Fast Sync Read if the servos answer it at start; fast: required; plain: never
+        self.fast = False  # the loop reads with Fast Sync Read (decided in open())
+        self.read_note = "Sync Read"  # how the loop reads, and why, for the operator
         self.arm = arm
         self.port_name = port
         self.motors = motors
@@ -250,6 +271,9 @@ class LeaderDriver:
                 self._alert(row.bus_id)
         for row in self.rows:
             self._write(row.bus_id, dxl.TORQUE_ENABLE, 0, "torque off")
+        for row in self.rows:  # factory default 250 (500 us): seven servos' plain Sync Read would take 3.5 ms
+            if self._read(row.bus_id, dxl.RETURN_DELAY, "return delay time") != 0:
+                self._write(row.bus_id, dxl.RETURN_DELAY, 0, "return delay time")  # EEPROM: written only when it differs
         for row in self.rows:
             if row.operating_mode is None:
                 continue  # passive: position sensing only, torque stays off
@@ -265,6 +289,7 @@ class LeaderDriver:
         self._reader = GroupSyncRead(self.port, self.ph, dxl.STATE_BLOCK[0], dxl.STATE_BLOCK[1])
         for dxl_id in self.ids:
             self._reader.addParam(dxl_id)
+        self.fast = self._choose_read()
         self._writer = GroupSyncWrite(self.port, self.ph, dxl.GOAL_CURRENT[0], dxl.GOAL_CURRENT[1])
         for row in self.actuated_rows:
             self._writer.addParam(row.bus_id, [0, 0])
@@ -292,6 +317,29 @@ class LeaderDriver:
                 pass
             self.port = None
 
+    def _choose_read(self) -> bool:
+        """Fast Sync Read when `sync_read` allows it and FAST_TRIALS of them in a row come back
+        whole; a servo whose firmware predates it stays silent, and the plain Sync Read is used
+        (or, with sync_read=fast, open() fails saying so)."""
+        if self.sync_read == "plain":
+            self.read_note = "Sync Read (sync_read=plain)"
+            return False
+        failure = ""
+        for _ in range(FAST_TRIALS):
+            out = self._send_read(fast=True) or self._collect_fast()
+            if not isinstance(out, BusReading):
+                failure = out
+                break
+        else:
+            self.read_note = "Fast Sync Read"
+            return True
+        if self.sync_read == "fast":
+            raise DriverError(f"{self.arm} leader: {failure} on {self._where()}: the servos' firmware may predate "
+                              f"Fast Sync Read (XL330 needs v46 or later; update it with DYNAMIXEL Wizard), or set "
+                              f"modules.arms.sync_read=plain")
+        self.read_note = f"Sync Read (Fast Sync Read not answered: {failure})"
+        return False
+
     def torque_off(self) -> None:
         if self.port is None:
             return
@@ -318,19 +366,20 @@ class LeaderDriver:
         """Send this tick's sync read now; `read()` collects the replies. With both arms, each
         on its own adapter, the second request goes out before the first reply is read, so
         the two arms' round trips (USB latency included) overlap instead of adding up."""
-        self._pending = (time.perf_counter(), self._send_read())
+        self._pending = (time.perf_counter(), self._send_read(self.fast))
 
     def read(self) -> BusReading:
         """One sync read of every servo (the one `request()` sent, if any); retried up to
-        `retries` times, then BusLost."""
+        `retries` times with the plain Sync Read (its failure names the servo), then BusLost."""
         pending, self._pending = self._pending, None
         started = pending[0] if pending is not None else time.perf_counter()
         failure = ""
         for attempt in range(self.retries + 1):
+            fast = self.fast and attempt == 0
             if attempt:
-                self.stats.retries += 1
-            sent = pending[1] if attempt == 0 and pending is not None else self._send_read()
-            out = sent if sent is not None else self._collect()
+                self.stats.retries += 1  # the SDK clears what the adapter holds before it sends again
+            sent = pending[1] if attempt == 0 and pending is not None else self._send_read(fast)
+            out = sent if sent is not None else (self._collect_fast() if fast else self._collect())
             if isinstance(out, BusReading):
                 self.stats.reads += 1
                 elapsed = time.perf_counter() - started
@@ -343,9 +392,9 @@ class LeaderDriver:
                       f"{(time.perf_counter() - started) * 1e3:.0f} ms; stopping so the follower holds "
                       f"instead of following a frozen pose")
 
-    def _send_read(self) -> Optional[str]:
-        """Send the sync read instruction; None, or a string saying what failed."""
-        result = self._reader.txPacket()
+    def _send_read(self, fast: bool) -> Optional[str]:
+        """Send the (fast) sync read instruction; None, or a string saying what failed."""
+        result = self._reader.fastSyncReadTxPacket() if fast else self._reader.txPacket()
         if result != COMM_SUCCESS:
             self.port.is_using = False
             return f"sync read not sent ({self.ph.getTxRxResult(result)})"
@@ -367,13 +416,48 @@ class LeaderDriver:
                 alerts.append(dxl_id)
             elif error & 0x7F:
                 return f"{self._label(dxl_id)} answered with {dxl.STATUS_ERRORS.get(error & 0x7F, 'an error')}"
-            raw = bytes(data)
-            current[k] = dxl.signed(int.from_bytes(raw[0:2], "little"), 2) * self.rows[k].current_unit_ma
-            velocity[k] = dxl.signed(int.from_bytes(raw[2:6], "little"), 4) * dxl.VELOCITY_UNIT
-            position[k] = dxl.signed(int.from_bytes(raw[6:10], "little"), 4) * dxl.POSITION_UNIT
+            self._decode(k, bytes(data), current, velocity, position)
         if alerts:
             self._alert(alerts[0])
         return BusReading(stamp=time.monotonic(), position=position, velocity=velocity, current=current, bus_time=0.0)
+
+    def _collect_fast(self):
+        """The one packet answering the Fast Sync Read just sent: every block's id, error byte
+        and CRC checked (the SDK checks only the packet's, which is the last block's), then the
+        same BusReading as `_collect`; or a string saying what failed."""
+        port, ph = self.port, self.ph
+        n, length = len(self.ids), dxl.STATE_BLOCK[1]
+        size = length + 4  # ERR, ID, data, CRC
+        data, result, _ = ph.fastSyncReadRx(port, BROADCAST_ID, n * size)
+        port.is_using = False
+        if result != COMM_SUCCESS or len(data) != n * size:
+            return f"no valid Fast Sync Read reply ({ph.getTxRxResult(result)})"
+        raw = bytes(data)
+        head = dxl.fast_status_head(n * size)
+        position, velocity, current = np.empty(n), np.empty(n), np.empty(n)
+        alerts = []
+        for k, dxl_id in enumerate(self.ids):
+            at = k * size
+            if raw[at + 1] != dxl_id:
+                return f"Fast Sync Read block {k + 1} is from servo {raw[at + 1]}, expected {self._label(dxl_id)}"
+            end = at + 2 + length
+            if k < n - 1 and dxl.crc16(head + raw[:end]) != int.from_bytes(raw[end:end + 2], "little"):
+                return f"bad CRC in the Fast Sync Read block of {self._label(dxl_id)}"
+            error = raw[at]
+            if error & dxl.ALERT_BIT:
+                alerts.append(dxl_id)
+            elif error & 0x7F:
+                return f"{self._label(dxl_id)} answered with {dxl.STATUS_ERRORS.get(error & 0x7F, 'an error')}"
+            self._decode(k, raw[at + 2:end], current, velocity, position)
+        if alerts:
+            self._alert(alerts[0])
+        return BusReading(stamp=time.monotonic(), position=position, velocity=velocity, current=current, bus_time=0.0)
+
+    def _decode(self, k: int, raw: bytes, current: np.ndarray, velocity: np.ndarray, position: np.ndarray) -> None:
+        """Servo k's Present Current, Velocity and Position (STATE_BLOCK) into servo units."""
+        current[k] = dxl.signed(int.from_bytes(raw[0:2], "little"), 2) * self.rows[k].current_unit_ma
+        velocity[k] = dxl.signed(int.from_bytes(raw[2:6], "little"), 4) * dxl.VELOCITY_UNIT
+        position[k] = dxl.signed(int.from_bytes(raw[6:10], "little"), 4) * dxl.POSITION_UNIT
 
     def write_currents(self, current_ma: np.ndarray) -> None:
         """Goal Current for the actuated joints (mA, servo frame, motors.yaml order of the

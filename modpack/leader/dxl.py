@@ -29,6 +29,14 @@ def crc16(data) -> int:
     code (fastcrc): the SDK's pure-Python loop costs 4.5 us a packet."""
     return _crc16_umts(bytes(data))
 
+
+def fast_status_head(block_bytes: int) -> bytes:
+    """The first 8 bytes of the status packet answering a Fast Sync Read whose blocks (ERR, ID,
+    data, CRC per servo) take `block_bytes`: header, broadcast id, LEN, INST 0x55. Each block's
+    CRC covers the packet from here on, so checking it needs these bytes too."""
+    length = 1 + block_bytes
+    return HEADER_MARK + bytes([0x00, 0xFE, length & 0xFF, length >> 8, 0x55])
+
 # ---- control table (address, size in bytes)
 MODEL_NUMBER = (0, 2)
 FIRMWARE_VERSION = (6, 1)

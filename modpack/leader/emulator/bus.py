@@ -58,8 +58,10 @@ class EmulatedArm:
     TARGET_PERIOD = 0.01  # s between updates of the scripted hand's target
 
     def __init__(self, motors: LeaderMotors, q0=None, mounting: Optional[Mounting] = None,
-                 script: Optional[HandScript] = None, friction_scale: float = 1.0, start_time: float = 0.0):
+                 script: Optional[HandScript] = None, friction_scale: float = 1.0, start_time: float = 0.0,
+                 fast_sync_read: bool = True):
         catalog = load_catalog()
+        self.fast_sync_read = fast_sync_read  # False: firmware older than Fast Sync Read (the servos ignore 0x8A)
         self.motors = motors
         n = motors.dof
         self.body = ArmBody.from_urdf(motors.urdf, [j.servo for j in motors.joints], q0=q0,
@@ -182,20 +184,46 @@ class EmulatedArm:
     def _reply(self, servo: EmulatedServo, error: int, params: bytes = b"") -> bytes:
         if servo.faults.silent:
             return b""
+        corrupt = self._packet_fault()
+        if corrupt is None:
+            return b""
+        return p.status_packet(servo.id, servo.error_byte(error), params, corrupt=corrupt)
+
+    def _packet_fault(self) -> Optional[bool]:
+        """The injected fault for the next status packet: None drops it, True corrupts its CRC."""
         f = self.faults
         if f.drop_replies > 0:
             f.drop_replies -= 1
             self.counters["dropped"] += 1
-            return b""
+            return None
         if f.drop_probability > 0 and f.rng.random() < f.drop_probability:
             self.counters["dropped"] += 1
-            return b""
-        corrupt = False
+            return None
         if f.crc_errors > 0:
             f.crc_errors -= 1
-            corrupt = True
             self.counters["corrupted"] += 1
-        return p.status_packet(servo.id, servo.error_byte(error), params, corrupt=corrupt)
+            return True
+        return False
+
+    def _fast_sync_read(self, prm: bytes) -> bytes:
+        """One packet for every servo named; a silent servo cuts it short there, as the servos
+        after it wait for its block on the wire (the client times out on the short packet)."""
+        if len(prm) < 5:
+            return b""
+        addr, length = prm[0] | prm[1] << 8, prm[2] | prm[3] << 8
+        blocks = []
+        for dxl_id in prm[4:]:
+            s = self.servos.get(dxl_id)
+            if s is None or s.faults.silent:
+                break
+            err, data = s.read(addr, length)
+            blocks.append((s.id, s.error_byte(err), data if len(data) == length else bytes(length)))
+        if not blocks:
+            return b""
+        corrupt = self._packet_fault()
+        if corrupt is None:
+            return b""
+        return p.fast_status_packet(blocks, named=len(prm) - 4, corrupt=corrupt)
 
     def _answer(self, pk: p.Instruction, now: float) -> bytes:
         targets = list(self.servos.values()) if pk.dxl_id == p.BROADCAST_ID else (
@@ -208,7 +236,7 @@ class EmulatedArm:
             if not s.faults.silent:
                 s.heard(now)
         ins, prm = pk.instruction, pk.params
-        if ins in (p.SYNC_READ, p.SYNC_WRITE):
+        if ins in (p.SYNC_READ, p.SYNC_WRITE) or (ins == p.FAST_SYNC_READ and self.fast_sync_read):
             for s in self.servos.values():
                 if not s.faults.silent:
                     s.heard(now)
@@ -252,6 +280,8 @@ class EmulatedArm:
                 err, data = s.read(addr, length)
                 out += self._reply(s, err, data)
             return out
+        if ins == p.FAST_SYNC_READ and self.fast_sync_read:
+            return self._fast_sync_read(prm)
         if ins == p.SYNC_WRITE:
             if len(prm) < 4:
                 return b""

@@ -36,6 +36,8 @@ class EmulatorOptions:
     mounting: dict = field(default_factory=dict)  # arm -> {"direction": [...], "offset": [...], "turns": [...]}
     friction_scale: float = 1.0  # unitless, scales the estimated servo friction
     faults: dict = field(default_factory=dict)  # arm -> {"drop_probability": p} applied at start
+    fast_sync_read: bool = True  # the emulated firmware answers Fast Sync Read (False: firmware too old for it)
+    slice_us: Optional[int] = None  # us, scheduler slice the emulator asks for, as the loop it answers does (realtime.cpu_slice_us)
 
 
 QUIET_S = 0.0002  # s without an instruction before the physics runs (a tick's reads and writes come closer)
@@ -62,6 +64,10 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
     from modpack.leader.emulator.bus import EmulatedArm, HandScript, Mounting
 
     motors = load_motors(Path(options.leader))
+    if options.slice_us:
+        from modpack.runtime.realtime import request_slice
+
+        request_slice(options.slice_us)  # a refusal only costs steadiness; the loop reports its own
     stop = {"flag": False}
 
     def on_signal(signum, frame):
@@ -81,7 +87,8 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
         script = HandScript(enabled=options.hand, amplitude=options.hand_amplitude, period=options.hand_period,
                             seed=options.seed + k)
         arm = EmulatedArm(motors, q0=options.q0.get(name), mounting=mounting, script=script,
-                          friction_scale=options.friction_scale, start_time=now)
+                          friction_scale=options.friction_scale, start_time=now,
+                          fast_sync_read=options.fast_sync_read)
         arm.body.hand.stiffness = options.hand_stiffness
         for kind, value in options.faults.get(name, {}).items():
             arm.inject(kind, probability=value) if kind == "drop_probability" else arm.inject(kind, count=int(value))

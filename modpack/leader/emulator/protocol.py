@@ -2,6 +2,10 @@
 
 Packet: FF FF FD 00 | ID | LEN_L LEN_H | INST | params... | CRC_L CRC_H, where LEN counts
 INST + params + CRC, and FF FF FD inside the payload is sent as FF FF FD FD.
+
+The answer to a Fast Sync Read is one status packet from the broadcast id that every servo
+addressed appends a block to: ERR | ID | data | CRC, each CRC covering the packet from its
+first byte up to that block's data (the last one is the packet's CRC), and nothing stuffed.
 """
 
 from __future__ import annotations
@@ -43,6 +47,23 @@ def build_packet(dxl_id: int, instruction: int, params: bytes) -> bytes:
 def status_packet(dxl_id: int, error: int, params: bytes = b"", corrupt: bool = False) -> bytes:
     """A status packet (INST 0x55); `corrupt` flips a CRC bit (fault injection)."""
     packet = bytearray(build_packet(dxl_id, STATUS, bytes([error]) + bytes(params)))
+    if corrupt:
+        packet[-1] ^= 0x01
+    return bytes(packet)
+
+
+def fast_status_packet(blocks: list[tuple[int, int, bytes]], named: Optional[int] = None,
+                       corrupt: bool = False) -> bytes:
+    """The one status packet answering a Fast Sync Read: `blocks` of (servo id, error byte,
+    data) in the order the instruction named the servos; `named` servos were asked (default:
+    as many as blocks; more when one stays silent and the packet stops short of its LEN);
+    `corrupt` flips a bit of the last CRC."""
+    size = 4 + len(blocks[0][2])  # ERR, ID, data, CRC
+    length = 1 + size * (len(blocks) if named is None else named)  # INST + every block (the last CRC is the packet's)
+    packet = bytearray(HEADER + bytes([BROADCAST_ID, length & 0xFF, length >> 8, STATUS]))
+    for dxl_id, error, data in blocks:
+        packet += bytes([error, dxl_id]) + bytes(data)
+        packet += crc16(bytes(packet)).to_bytes(2, "little")
     if corrupt:
         packet[-1] ^= 0x01
     return bytes(packet)

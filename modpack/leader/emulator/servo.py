@@ -67,7 +67,7 @@ class EmulatedServo:
         self._set(dxl.FIRMWARE_VERSION, firmware)
         self._set(dxl.ID, dxl_id)
         self._set(dxl.BAUD_RATE, 1)
-        self._set(dxl.RETURN_DELAY, 0)
+        self._set(dxl.RETURN_DELAY, 250)  # factory default: 2 us steps, 500 us before each status packet (not timed here)
         self._set(dxl.OPERATING_MODE, 3)  # factory default: position control
         self._set(dxl.STATUS_RETURN_LEVEL, 2)
         if self.has_current:

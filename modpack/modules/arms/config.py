@@ -19,6 +19,7 @@ class ArmsModuleConfig:
     comm_retries: int = 3  # consecutive failed bus transactions tolerated before the module stops; [0, 100]
     current_limits: str = "leader"  # "leader": the generated arm's motors.yaml Current Limit (sized to hold it); "gains": the gains preset's per-joint table (the paper's arm)
     bus_watchdog: float = 0.1  # s, a servo stops driving when the PC is silent this long (Bus Watchdog, 20 ms steps); 0 = off; [0, 2.54]
+    sync_read: str = "auto"  # how each tick reads the servos: "auto" = Fast Sync Read (one status packet per bus) if the servos answer it at start, else Sync Read (one per servo); "fast" = Fast Sync Read or refuse to start; "plain" = always Sync Read
     latency_timer: float = 4.0  # ms, USB adapter latency assumed in the packet timeout (set the FTDI latency_timer to 1 and this to 1-4); [0.5, 32]
     calibration_dir: str = "~/.modpack/calibration"  # folder of <leader_arm>.yaml written by `modpack calibrate arms`
     gripper_travel: float = 0.6  # rad, trigger travel from open to closed when no calibration gives it; (0, 3.14]
@@ -31,7 +32,7 @@ SCHEMA = ArmsModuleConfig
 
 def validate(node) -> None:
     """The ranges the schema's comments give (one line each, via config.validate.check_ranges)."""
-    from modpack.config.validate import check_ranges
+    from modpack.config.validate import check_choice, check_ranges
 
     check_ranges(node, "modules.arms", {
         "rate_hz": (50, 2000, False, False), "engage_threshold": (0, 3.14, True, False),
@@ -40,5 +41,6 @@ def validate(node) -> None:
         "latency_timer": (0.5, 32, False, False), "gripper_travel": (0, 3.14, True, False),
         "sim_friction_scale": (0, 10, False, False), "sim_hand_stiffness": (0, 1e4, False, False),
     })
+    check_choice("modules.arms.sync_read", node.get("sync_read"), ("auto", "fast", "plain"))
     if node.current_limits not in ("leader", "gains"):
         raise ValueError(f"modules.arms.current_limits: '{node.current_limits}' is not one of leader, gains")

@@ -33,6 +33,8 @@ SIM_LATENCY_MS = 50.0  # ms, latency allowance of the emulated bus (see __init__
 
 
 class ArmsModule(Module):
+    realtime = True  # 500 Hz on the servo bus: hold the CPU wake-up latency request (runtime/realtime.py)
+
     def __init__(self, cfg, bus, name, options=None):
         super().__init__(cfg, bus, name, options)
         self.acfg = cfg.modules.arms
@@ -95,7 +97,7 @@ class ArmsModule(Module):
                                   current_limits_ma=[limits.total_limit_ma[i] if j.actuated else None
                                                      for i, j in enumerate(self.motors.joints)],
                                   gripper_limit_ma=gripper_ma, watchdog_s=a.bus_watchdog, retries=a.comm_retries,
-                                  latency_ms=latency)
+                                  latency_ms=latency, sync_read=a.sync_read)
             self.drivers[arm] = driver.open()
             if has_wrench:
                 self.wrench_subs[arm] = self.bus.subscribe(keys.wrench_stream(arm), Wrench)
@@ -192,6 +194,8 @@ class ArmsModule(Module):
         else:
             head = self.phase
         extra = f", bus {self.bus_time * 1e3:.2f} ms/tick" if self.bus_time else ""
+        if self.drivers and not all(d.fast for d in self.drivers.values()):
+            extra += ", plain sync read"  # slower than Fast Sync Read; the driver's read_note says why
         late = f", late {self.counts['late']}" if self.counts["late"] else ""
         haptic = ", haptics on" if any(c.haptic is not None for c in getattr(self, "controllers", {}).values()) else ""
         return f"{head}{extra}{late}{haptic}"

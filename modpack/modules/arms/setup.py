@@ -145,4 +145,10 @@ def emulator_options(cfg, motors: LeaderMotors, arms: list[str], mappings: dict[
         leader=str(motors.folder), arms=list(arms), q0=q0, hand=scripted,
         hand_amplitude=float(s.arm_amplitude) if scripted else 0.0, hand_period=float(s.arm_period) if scripted else 4.0,
         hand_stiffness=float(a.sim_hand_stiffness), seed=int(s.seed) if scripted else 0, mounting=mounting,
-        friction_scale=float(a.sim_friction_scale))
+        friction_scale=float(a.sim_friction_scale), slice_us=_slice_us(cfg))
+
+
+def _slice_us(cfg):
+    """The emulated servos answer the loop as promptly as it is scheduled: the same slice."""
+    realtime = cfg.get("realtime")
+    return realtime.cpu_slice_us if realtime is not None else None
