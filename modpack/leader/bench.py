@@ -137,12 +137,15 @@ def _busy_beside(busy: bool):
             hog.join(5)
 
 
-def pacer_floor(rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False) -> dict:
-    """The same RatePacer with no work at all, beside the same busy process: the period error
-    this machine's scheduler alone gives a sleeping loop, the floor under the loop's figure."""
+def pacer_floor(rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False,
+                wake_latency_us: Optional[int] = 0, slice_us: Optional[int] = 100) -> dict:
+    """The same RatePacer with no work at all, beside the same busy process and under the same
+    realtime requests: the period error this machine alone gives a sleeping loop, the floor
+    under the loop's figure."""
     from modpack.runtime.pacing import RatePacer
+    from modpack.runtime.realtime import Realtime
 
-    with _busy_beside(busy):
+    with _busy_beside(busy), Realtime(wake_latency_us, slice_us):
         pacer = RatePacer(rate_hz, window=int(rate_hz * seconds) + 10)
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
@@ -153,26 +156,33 @@ def pacer_floor(rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False
 
 
 def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False,
-             arms: int = 2) -> dict:
+             arms: int = 2, wake_latency_us: Optional[int] = 0, slice_us: Optional[int] = 100,
+             sync_read: str = "auto") -> dict:
     """The full loop on the emulated bus, paced by RatePacer (sleep, as every process): `arms`
     arms (each on its own pseudo-terminal), read, computed and written per tick; the times
-    returned are per tick (all arms)."""
+    returned are per tick (all arms). `wake_latency_us` and `slice_us` are the requests the arms
+    module makes (the `realtime` config; None: none), "realtime" says what was granted;
+    `sync_read` is modules.arms.sync_read, "sync_read" how the driver reads."""
     from modpack.bus.messages import JointCommand, JointState
     from modpack.bus import codec
     from modpack.leader.driver import LeaderDriver
     from modpack.leader.emulator import EmulatorOptions, EmulatorProcess
     from modpack.runtime.pacing import RatePacer
+    from modpack.runtime.realtime import Realtime
 
     folder = leader_arms_dir() / leader
     motors = load_motors(folder)
     names = ["left_arm", "right_arm"][:arms]
     mid = [0.5 * (j.lower + j.upper) for j in motors.joints]
-    with _busy_beside(busy):
-        with EmulatorProcess(EmulatorOptions(leader=str(folder), arms=names, q0={a: mid for a in names})) as emu:
+    with _busy_beside(busy), Realtime(wake_latency_us, slice_us) as realtime:
+        realtime_note = realtime.describe()
+        with EmulatorProcess(EmulatorOptions(leader=str(folder), arms=names, q0={a: mid for a in names},
+                                             slice_us=slice_us)) as emu:
             drivers = [LeaderDriver(a, emu.ports[a], motors, 4_000_000,
                                     [j.current_limit_ma if j.actuated else None for j in motors.joints],
-                                    latency_ms=16.0, retries=10).open()
+                                    latency_ms=16.0, retries=10, sync_read=sync_read).open()
                        for a in names]
+            read_note = drivers[0].read_note
             ctls = [_controller(motors, haptics=True) for _ in names]
             try:
                 pacer = RatePacer(rate_hz, window=int(rate_hz * seconds) + 10)
@@ -207,14 +217,19 @@ def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float =
             "period_err_p99_ms": pacer.period_error_ms(99), "overruns": pacer.overruns,
             "read_p50_ms": ms(bus_t, 50), "read_p99_ms": ms(bus_t, 99),
             "write_p50_ms": ms(write_t, 50), "compute_p50_ms": ms(comp_t, 50), "compute_p99_ms": ms(comp_t, 99),
-            "servos": len(motors.servos), "retries": sum(d.stats.retries for d in drivers)}
+            "servos": len(motors.servos), "retries": sum(d.stats.retries for d in drivers),
+            "realtime": realtime_note, "sync_read": read_note}
 
 
-def predicted_wire_ms(servos: int, baudrate: int = 4_000_000, actuated: int = 4, latency_ms: float = 1.0) -> dict:
-    """Bytes on the wire per tick and what they cost on real servos: sync read (14 + n ids
-    out, n x 21 back), sync write (14 + 3 x actuated out), 10 bits a byte, one USB latency
-    round trip for the read (the write needs no answer)."""
-    read_bytes = (14 + servos) + servos * (11 + 10)
+def predicted_wire_ms(servos: int, baudrate: int = 4_000_000, actuated: int = 4, latency_ms: float = 1.0,
+                      fast: bool = True) -> dict:
+    """Bytes on the wire per tick and what they cost on real servos (Return Delay Time 0, as the
+    driver sets it): the read instruction (14 + n ids out) and its answer (Fast Sync Read: one
+    packet of 8 + n x 14 bytes; plain Sync Read: n packets of 21), the sync write (14 + 3 x
+    actuated out), 10 bits a byte, one USB latency round trip for the read (the write needs no
+    answer)."""
+    answer = 8 + servos * (4 + 10) if fast else servos * (11 + 10)
+    read_bytes = (14 + servos) + answer
     write_bytes = 14 + actuated * 3
     byte_ms = 10.0 / baudrate * 1e3
     return {"read_bytes": read_bytes, "write_bytes": write_bytes,

@@ -59,6 +59,14 @@ def register(app: typer.Typer) -> None:
         seconds: float = typer.Option(5.0, min=1.0, max=600, help="Seconds per paced case."),
         leader_arm: str = typer.Option("arx5_6dof", help="Generated leader arm under leader_arms/."),
         arms: int = typer.Option(2, min=1, max=2, help="Arms per tick, each on its own emulated bus (2: bimanual)."),
+        wake_latency_us: int = typer.Option(
+            0, min=-1, max=100000,
+            help="CPU wake-up latency request (us) held during every case, as the arms module holds "
+                 "realtime.cpu_wake_latency_us; -1 makes none, to see what it buys."),
+        slice_us: int = typer.Option(
+            100, min=-1, max=100000,
+            help="Scheduler slice (us) the loop and the emulator ask for, as realtime.cpu_slice_us; -1: none."),
+        sync_read: str = typer.Option("auto", help="modules.arms.sync_read: auto, fast or plain."),
     ) -> None:
         """The arms loop on the emulated servo bus, at 500 Hz and 1 kHz.
 
@@ -67,6 +75,12 @@ def register(app: typer.Typer) -> None:
         floor: the same pacer with no work at all, which is what this machine's
         scheduler gives any sleeping loop; the compute-only tick; and the wire
         time the same tick needs on real servos."""
+        wake = None if wake_latency_us < 0 else wake_latency_us
+        slice_req = None if slice_us < 0 else slice_us
+        if slice_req is not None and slice_req < 100:
+            raise fail("bench leader: --slice-us must be at least 100 (the kernel's shortest slice), or -1", code=2)
+        if sync_read not in ("auto", "fast", "plain"):
+            raise fail(f"bench leader: --sync-read must be auto, fast or plain, not {sync_read!r}", code=2)
         from modpack.leader.bench import bus_loop, compute_tick, pacer_floor, predicted_wire_ms
         from modpack.leader.driver import DriverError
 
@@ -80,10 +94,11 @@ def register(app: typer.Typer) -> None:
         with Progress(console=console, transient=True) as progress:
             task = progress.add_task("benchmarking the leader loop", total=2 * len(cases))
             for rate, busy in cases:
-                floor = pacer_floor(rate, seconds, busy)
+                floor = pacer_floor(rate, seconds, busy, wake, slice_req)
                 progress.advance(task)
                 try:
-                    r = bus_loop(leader_arm, rate, seconds, busy, arms=arms)
+                    r = bus_loop(leader_arm, rate, seconds, busy, arms=arms, wake_latency_us=wake, slice_us=slice_req,
+                                 sync_read=sync_read)
                 except DriverError as err:
                     raise fail(f"bench leader: {err}", code=1) from None
                 table.add_row(f"{rate:g}", "yes" if busy else "no", f"{r['ticks_per_s']:.0f}",
@@ -95,6 +110,7 @@ def register(app: typer.Typer) -> None:
         console.print(table)
         console.print("floor: the same pacer sleeping with no work, beside the same busy process or not; the loop "
                       "cannot be steadier than it on this machine", highlight=False)
+        console.print(f"every case: {r['realtime']}; the servos read with {r['sync_read']}", highlight=False)
         for name, haptics in ((leader_arm, False), ("rby1m_7dof", True)):
             c = compute_tick(name, haptics=haptics)
             console.print(f"compute only ({name}, haptics {'on' if haptics else 'off'}): "
@@ -102,7 +118,7 @@ def register(app: typer.Typer) -> None:
         console.print("compute only runs ticks back to back; the loop's compute column is the same work right "
                       "after each tick's sleep (cold caches and a CPU waking up cost several times more on a VM)",
                       highlight=False)
-        w = predicted_wire_ms(r["servos"])
+        w = predicted_wire_ms(r["servos"], fast=r["sync_read"] == "Fast Sync Read")
         console.print(f"real servos at 4 Mbit/s: {w['read_bytes'] + w['write_bytes']} bytes a tick = "
                       f"{w['wire_ms']:.3f} ms on the wire, {w['with_latency_ms']:.2f} ms with a 1 ms USB latency "
                       "timer (plus compute)", highlight=False)
