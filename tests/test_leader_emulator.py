@@ -405,7 +405,24 @@ def test_firmware_without_fast_sync_read_falls_back_or_is_refused(old_firmware, 
         assert drv.read_note.startswith("Sync Read (Fast Sync Read not answered: no valid Fast Sync Read reply")
         np.testing.assert_allclose(drv.read().position[:6], old_firmware.state("left_arm")["q"], atol=0.01)
         assert drv.stats.retries == 0  # the trial at start is not a retry of the loop
+    old_firmware.reset()  # counts torque enables from zero again
     with pytest.raises(Exception, match=r"left_arm leader: no valid Fast Sync Read reply .*firmware may predate "
                                         r"Fast Sync Read.*modules.arms.sync_read=plain"):
         _driver(old_firmware, motors, sync_read="fast").open()
-    assert not any(old_firmware.state("left_arm")["torque_on"])  # refused before torque went on
+    assert old_firmware.state("left_arm")["torque_enables"] == [0] * 6  # refused before torque went on
+
+
+def test_servos_that_stop_answering_fast_sync_read_are_read_plain(emulator, motors):
+    from modpack.leader.driver import FAST_GIVE_UP
+
+    with _driver(emulator, motors) as drv:
+        assert drv.fast
+        emulator.inject("left_arm", "no_fast_sync_read")
+        for _ in range(FAST_GIVE_UP):
+            drv.read()  # each one a failed Fast Sync Read, then a plain retry that works
+        assert not drv.fast
+        assert drv.read_note.startswith(f"Sync Read (Fast Sync Read failed {FAST_GIVE_UP} ticks in a row")
+        retries = drv.stats.retries
+        assert retries == FAST_GIVE_UP
+        drv.read()
+        assert drv.stats.retries == retries  # plain from then on: no timeout a tick

@@ -60,11 +60,20 @@ def test_bad_values_are_refused():
         rt.request_slice(0)
 
 
+def _quiet_qos(below: int) -> int:
+    """The latency in force now; skips the test when another process holds `below` or less,
+    since what this test asks would then change nothing it could see."""
+    before = effective_latency_us()
+    if before <= below:
+        pytest.skip(f"another process holds a wake-up latency of {before} us")
+    return before
+
+
 @pytest.mark.skipif(not readable(), reason="the PM QoS device needs root here")
 def test_wake_latency_is_in_force_while_held_and_withdrawn_after():
-    before = effective_latency_us()
+    before = _quiet_qos(3)
     with WakeLatency(3):
-        assert effective_latency_us() <= 3
+        assert effective_latency_us() == 3
     assert effective_latency_us() == before
 
 
@@ -83,12 +92,12 @@ def test_slice_is_granted_to_this_thread_and_given_back():
 @pytest.mark.skipif(not readable(), reason="the PM QoS device needs root here")
 @slices
 def test_worker_makes_the_configured_requests_while_a_realtime_loop_runs(port):
-    before = effective_latency_us()
+    before = _quiet_qos(7)
     cfg = compose([f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=20",
                    "realtime.cpu_wake_latency_us=7", "realtime.cpu_slice_us=300"])
     report = Supervisor(cfg, [ProcessSpec("probe", "tests.procs:RealtimeProbe")]).run(duration=1.5)
     assert report.ok, report.failures
     latency, slice_us = report.stats["probe"].status.split("in force ")[-1].split()
-    assert int(latency) <= 7
+    assert int(latency) == 7
     assert float(slice_us) == 300
     assert effective_latency_us() == before  # withdrawn when the loop ended

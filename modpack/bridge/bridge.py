@@ -24,7 +24,7 @@ STATUS_PERIOD = 0.1  # s between bridge/status reports
 
 class Bridge(LoopProcess):
     kind = "bridge"
-    realtime = True  # the follower's control loop: hold the CPU wake-up latency request (runtime/realtime.py)
+    realtime = True  # the follower's control loop: wake-up latency and slice requests (runtime/realtime.py)
 
     def __init__(self, cfg, bus, name, options=None):
         super().__init__(cfg, bus, name, options)

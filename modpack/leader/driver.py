@@ -139,6 +139,7 @@ class DriverStats:
 
 SYNC_READ_MODES = ("auto", "fast", "plain")
 FAST_TRIALS = 3  # Fast Sync Reads that must all succeed at start before the loop relies on it
+FAST_GIVE_UP = 3  # ticks in a row whose Fast Sync Read failed and whose plain retry did not: then plain only
 
 
 class LeaderDriver:
@@ -153,6 +154,7 @@ class LeaderDriver:
         self.sync_read = sync_read  # auto: Fast Sync Read if the servos answer it at start; fast: required; plain: never
         self.fast = False  # the loop reads with Fast Sync Read (decided in open())
         self.read_note = "Sync Read"  # how the loop reads, and why, for the operator
+        self._fast_misses = 0  # ticks in a row whose Fast Sync Read failed while a plain retry worked
         self.arm = arm
         self.port_name = port
         self.motors = motors
@@ -381,6 +383,8 @@ class LeaderDriver:
             sent = pending[1] if attempt == 0 and pending is not None else self._send_read(fast)
             out = sent if sent is not None else (self._collect_fast() if fast else self._collect())
             if isinstance(out, BusReading):
+                if self.fast:
+                    self._count_fast(attempt, failure)
                 self.stats.reads += 1
                 elapsed = time.perf_counter() - started
                 self.stats.read_time += elapsed
@@ -391,6 +395,14 @@ class LeaderDriver:
         raise BusLost(f"{self.arm} leader: {failure} on {self._where()}, {self.retries + 1} tries in "
                       f"{(time.perf_counter() - started) * 1e3:.0f} ms; stopping so the follower holds "
                       f"instead of following a frozen pose")
+
+    def _count_fast(self, attempt: int, failure: str) -> None:
+        """Servos that stop answering Fast Sync Read (and answer the plain one) would cost every
+        tick a packet timeout: after FAST_GIVE_UP such ticks in a row, read plain from then on."""
+        self._fast_misses = self._fast_misses + 1 if attempt else 0
+        if self._fast_misses >= FAST_GIVE_UP:
+            self.fast = False
+            self.read_note = f"Sync Read (Fast Sync Read failed {FAST_GIVE_UP} ticks in a row: {failure})"
 
     def _send_read(self, fast: bool) -> Optional[str]:
         """Send the (fast) sync read instruction; None, or a string saying what failed."""
@@ -423,15 +435,18 @@ class LeaderDriver:
 
     def _collect_fast(self):
         """The one packet answering the Fast Sync Read just sent: every block's id, error byte
-        and CRC checked (the SDK checks only the packet's, which is the last block's), then the
-        same BusReading as `_collect`; or a string saying what failed."""
+        and CRC checked against the header this read expects (the SDK checks only the packet's
+        CRC, over whatever LEN it was sent), then the same BusReading as `_collect`; or a
+        string saying what failed."""
         port, ph = self.port, self.ph
         n, length = len(self.ids), dxl.STATE_BLOCK[1]
         size = length + 4  # ERR, ID, data, CRC
         data, result, _ = ph.fastSyncReadRx(port, BROADCAST_ID, n * size)
         port.is_using = False
-        if result != COMM_SUCCESS or len(data) != n * size:
+        if result != COMM_SUCCESS:
             return f"no valid Fast Sync Read reply ({ph.getTxRxResult(result)})"
+        if len(data) != n * size:
+            return f"a Fast Sync Read reply of {len(data)} bytes, not {n * size} from the broadcast id"
         raw = bytes(data)
         head = dxl.fast_status_head(n * size)
         position, velocity, current = np.empty(n), np.empty(n), np.empty(n)
@@ -441,7 +456,7 @@ class LeaderDriver:
             if raw[at + 1] != dxl_id:
                 return f"Fast Sync Read block {k + 1} is from servo {raw[at + 1]}, expected {self._label(dxl_id)}"
             end = at + 2 + length
-            if k < n - 1 and dxl.crc16(head + raw[:end]) != int.from_bytes(raw[end:end + 2], "little"):
+            if dxl.crc16(head + raw[:end]) != int.from_bytes(raw[end:end + 2], "little"):  # LEN included
                 return f"bad CRC in the Fast Sync Read block of {self._label(dxl_id)}"
             error = raw[at]
             if error & dxl.ALERT_BIT:

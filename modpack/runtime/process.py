@@ -103,7 +103,8 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
         stats_pub = bus.publisher(f"{STATS_PREFIX}/{name}", ProcessStats)
         loop = import_target(target)(cfg, bus, name, options)
         if loop.realtime:
-            requests = loop.realtime_requests = Realtime.from_config(cfg.get("realtime")).open()
+            requests = loop.realtime_requests = Realtime.from_config(cfg.get("realtime"))
+            requests.open()
         loop.setup()
         _check_no_torch(loop)
         pacer = RatePacer(loop.rate_hz)
@@ -133,13 +134,13 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
             except Exception as err:
                 error_queue.put((name, f"teardown failed: {type(err).__name__}: {err}"))
                 code = 1
+        if requests is not None:
+            requests.close()  # the loop is over: withdraw its requests before anything else can fail
         if bus is not None:
             if loop is not None and pacer is not None and stats_pub is not None:
                 _publish_stats(stats_pub, loop, pacer, bus, time.monotonic(), final=True)
                 time.sleep(0.1)  # let the final stats leave before the session closes
             bus.close()
-        if requests is not None:
-            requests.close()
     raise SystemExit(code)
 
 

@@ -32,6 +32,7 @@ from typing import Optional
 PM_QOS_DEVICE = "/dev/cpu_dma_latency"
 SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}  # syscall numbers (Python's os module has no sched_setattr)
 SCHED_GETATTR = {"x86_64": 315, "aarch64": 275}
+SCHED_FLAG_RESET_ON_FORK = 0x01
 _SCHED_ATTR = struct.Struct("=IIQiIQQQ")  # sched_attr, first version (48 bytes): size, policy, flags, nice, priority, runtime, deadline, period
 
 
@@ -130,9 +131,11 @@ def _set_slice_ns(runtime_ns: int, tid: int) -> Optional[str]:
         policy = os.sched_getscheduler(tid)
     except OSError as err:
         return f"sched_setattr: {err.strerror}"
-    if policy not in (os.SCHED_OTHER, os.SCHED_BATCH):
-        return "the thread runs under a real-time policy, which has no slice to ask for"
-    attr = ctypes.create_string_buffer(_SCHED_ATTR.pack(_SCHED_ATTR.size, policy, 0, nice, 0, runtime_ns, 0, 0))
+    flags = SCHED_FLAG_RESET_ON_FORK if policy & os.SCHED_RESET_ON_FORK else 0  # kept as it was
+    policy &= ~os.SCHED_RESET_ON_FORK
+    if policy not in (os.SCHED_OTHER, os.SCHED_BATCH, os.SCHED_IDLE):
+        return f"the thread runs under scheduling policy {policy} (real time), which has no slice to ask for"
+    attr = ctypes.create_string_buffer(_SCHED_ATTR.pack(_SCHED_ATTR.size, policy, flags, nice, 0, runtime_ns, 0, 0))
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.syscall(number, tid, attr, 0) != 0:
         return f"sched_setattr: {os.strerror(ctypes.get_errno())}"
@@ -158,7 +161,11 @@ class Realtime:
     def open(self) -> "Realtime":
         self.wake.open()
         if self.slice_us is not None:
-            self.slice_refused = request_slice(self.slice_us)
+            try:
+                self.slice_refused = request_slice(self.slice_us)
+            except BaseException:
+                self.wake.close()  # nothing stays held when open() fails
+                raise
         return self
 
     def close(self) -> None:

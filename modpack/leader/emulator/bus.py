@@ -62,6 +62,7 @@ class EmulatedArm:
                  fast_sync_read: bool = True):
         catalog = load_catalog()
         self.fast_sync_read = fast_sync_read  # False: firmware older than Fast Sync Read (the servos ignore 0x8A)
+        self._firmware_fast = fast_sync_read
         self.motors = motors
         n = motors.dof
         self.body = ArmBody.from_urdf(motors.urdf, [j.servo for j in motors.joints], q0=q0,
@@ -161,12 +162,16 @@ class EmulatedArm:
             self._servo(servo_id).faults.hardware_error = bits if kind == "hardware_error" else 0x20
         elif kind == "silent":
             self._servo(servo_id).faults.silent = True
+        elif kind == "no_fast_sync_read":  # the servos stop answering Fast Sync Read (the plain one still works)
+            self.fast_sync_read = False
         elif kind == "clear":
             self.faults = FaultPlan()
+            self.fast_sync_read = self._firmware_fast
             for servo in self.servos.values():
                 servo.faults.silent = False
         else:
-            raise ValueError(f"unknown fault '{kind}' (drop, drop_probability, crc, overload, hardware_error, silent, clear)")
+            raise ValueError(f"unknown fault '{kind}' (drop, drop_probability, crc, overload, hardware_error, silent, "
+                             "no_fast_sync_read, clear)")
 
     def _servo(self, servo_id: Optional[int]) -> EmulatedServo:
         if servo_id not in self.servos:
@@ -301,6 +306,7 @@ class EmulatedArm:
         return {"t": self.t, "q": self.body.q.tolist(), "v": self.body.v.tolist(),
                 "tau": self.motor_torques().tolist(), "counters": dict(self.counters),
                 "torque_on": [s.torque_on for s in self.joint_servos],
+                "torque_enables": [s.torque_enables for s in self.joint_servos],
                 "current_ma": [s.goal_current_ma() for s in self.joint_servos],
                 "current_limit_ma": [s.current_limit_ma() for s in self.joint_servos],
                 "watchdog_tripped": [s.watchdog_tripped for s in self.joint_servos],

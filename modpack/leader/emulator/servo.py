@@ -62,6 +62,7 @@ class EmulatedServo:
         self.servo = servo
         self.table = bytearray(TABLE_SIZE)
         self.faults = Faults()
+        self.torque_enables = 0  # writes of Torque Enable = 1 since power-up (tests: was torque ever on?)
         self.has_current = bool(servo.current_control)
         self._set(dxl.MODEL_NUMBER, servo.model_number)
         self._set(dxl.FIRMWARE_VERSION, firmware)
@@ -173,6 +174,8 @@ class EmulatedServo:
             if int.from_bytes(data[:2], "little") > self.servo.max_current_register:
                 return p.ERR_DATA_RANGE
         self.table[addr:addr + len(data)] = data
+        if addr == dxl.TORQUE_ENABLE[0] and data[0] == 1:
+            self.torque_enables += 1
         if addr == dxl.BUS_WATCHDOG[0] and data[0] == 0:
             self.watchdog_tripped = False
         return 0

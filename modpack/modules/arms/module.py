@@ -33,7 +33,7 @@ SIM_LATENCY_MS = 50.0  # ms, latency allowance of the emulated bus (see __init__
 
 
 class ArmsModule(Module):
-    realtime = True  # 500 Hz on the servo bus: hold the CPU wake-up latency request (runtime/realtime.py)
+    realtime = True  # 500 Hz on the servo bus: wake-up latency and slice requests (runtime/realtime.py)
 
     def __init__(self, cfg, bus, name, options=None):
         super().__init__(cfg, bus, name, options)
