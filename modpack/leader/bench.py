@@ -221,6 +221,28 @@ def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float =
             "realtime": realtime_note, "sync_read": read_note}
 
 
+def host_stalls(seconds: float = 3.0) -> dict:
+    """How often this machine takes the CPU away from a thread that never sleeps: a spin loop
+    reads the clock back to back and counts the gaps. On bare metal they are tens of us; on a
+    shared VM the host deschedules a vCPU for milliseconds at a time, which no setting inside
+    the machine prevents, and which every sleeping loop's period error inherits."""
+    gaps_05 = gaps_1 = 0
+    longest = 0.0
+    clock = time.perf_counter
+    t_end = clock() + seconds
+    last = clock()
+    while last < t_end:
+        now = clock()
+        gap = now - last
+        if gap > 0.0005:
+            gaps_05 += 1
+            if gap > 0.001:
+                gaps_1 += 1
+            longest = max(longest, gap)
+        last = now
+    return {"seconds": seconds, "gaps_over_0_5_ms": gaps_05, "gaps_over_1_ms": gaps_1, "longest_ms": longest * 1e3}
+
+
 def predicted_wire_ms(servos: int, baudrate: int = 4_000_000, actuated: int = 4, latency_ms: float = 1.0,
                       fast: bool = True) -> dict:
     """Bytes on the wire per tick and what they cost on real servos (Return Delay Time 0, as the

@@ -73,15 +73,16 @@ def register(app: typer.Typer) -> None:
         The full loop (sync read, gravity + haptics, mapping, sync write,
         message encoding), alone and beside a busy process; beside each, the
         floor: the same pacer with no work at all, which is what this machine's
-        scheduler gives any sleeping loop; the compute-only tick; and the wire
-        time the same tick needs on real servos."""
+        scheduler gives any sleeping loop; the compute-only tick; how often the
+        machine itself stalls a thread that never sleeps; and the wire time the
+        same tick needs on real servos."""
         wake = None if wake_latency_us < 0 else wake_latency_us
         slice_req = None if slice_us < 0 else slice_us
         if slice_req is not None and slice_req < 100:
             raise fail("bench leader: --slice-us must be at least 100 (the kernel's shortest slice), or -1", code=2)
         if sync_read not in ("auto", "fast", "plain"):
             raise fail(f"bench leader: --sync-read must be auto, fast or plain, not {sync_read!r}", code=2)
-        from modpack.leader.bench import bus_loop, compute_tick, pacer_floor, predicted_wire_ms
+        from modpack.leader.bench import bus_loop, compute_tick, host_stalls, pacer_floor, predicted_wire_ms
         from modpack.leader.driver import DriverError
 
         table = Table(title=f"modpack bench leader ({leader_arm} x {arms}, emulated bus, {seconds:g} s per case; "
@@ -118,6 +119,10 @@ def register(app: typer.Typer) -> None:
         console.print("compute only runs ticks back to back; the loop's compute column is the same work right "
                       "after each tick's sleep (cold caches and a CPU waking up cost several times more on a VM)",
                       highlight=False)
+        stalls = host_stalls(3.0)
+        console.print(f"host stalls (a thread that never sleeps, {stalls['seconds']:g} s): "
+                      f"{stalls['gaps_over_0_5_ms']} gaps over 0.5 ms, {stalls['gaps_over_1_ms']} over 1 ms, longest "
+                      f"{stalls['longest_ms']:.2f} ms; each one lands in some tick's period error", highlight=False)
         w = predicted_wire_ms(r["servos"], fast=r["sync_read"] == "Fast Sync Read")
         console.print(f"real servos at 4 Mbit/s: {w['read_bytes'] + w['write_bytes']} bytes a tick = "
                       f"{w['wire_ms']:.3f} ms on the wire, {w['with_latency_ms']:.2f} ms with a 1 ms USB latency "

@@ -1,0 +1,36 @@
+"""`modpack bench leader` end to end (one short run on the emulated bus) and its bad options."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+
+def _bench(*args, timeout=240):
+    return subprocess.run([sys.executable, "-m", "modpack.cli.main", "bench", "leader", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.slow
+def test_bench_leader_prints_every_case_and_what_it_ran_under():
+    proc = _bench("--seconds", "1", "--arms", "1", "--wake-latency-us", "-1")
+    assert proc.returncode == 0, proc.stderr
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("│")]
+    assert [r.split("│")[1].strip() for r in rows] == ["500", "500", "1000", "1000"]
+    assert all(int(r.split("│")[3]) > 100 for r in rows)  # ticks/s: the loop ran
+    assert "no wake-up latency request" in proc.stdout
+    assert "the servos read with Fast Sync Read" in proc.stdout
+    assert "host stalls (a thread that never sleeps" in proc.stdout
+    assert "real servos at 4 Mbit/s: 153 bytes a tick" in proc.stdout  # 7 servos, Fast Sync Read
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--sync-read", "quick"], "bench leader: --sync-read must be auto, fast or plain, not 'quick'"),
+    (["--slice-us", "50"], "bench leader: --slice-us must be at least 100"),
+])
+def test_bad_options_are_one_line(args, message):
+    proc = _bench(*args, timeout=60)
+    assert proc.returncode == 2
+    assert message in proc.stderr and "Traceback" not in proc.stderr
