@@ -221,25 +221,30 @@ def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float =
             "realtime": realtime_note, "sync_read": read_note}
 
 
-def host_stalls(seconds: float = 3.0) -> dict:
-    """How often this machine takes the CPU away from a thread that never sleeps: a spin loop
-    reads the clock back to back and counts the gaps. On bare metal they are tens of us; on a
-    shared VM the host deschedules a vCPU for milliseconds at a time, which no setting inside
-    the machine prevents, and which every sleeping loop's period error inherits."""
+def host_stalls(seconds: float = 3.0, wake_latency_us: Optional[int] = 0) -> dict:
+    """How often this machine takes the CPU away from a thread that never sleeps, under the
+    same wake-up latency request as the cases: a spin loop reads the clock back to back and
+    counts the gaps. On bare metal they are tens of us; on a shared VM the host deschedules a
+    vCPU for milliseconds at a time (more often when the request keeps idle vCPUs polling),
+    which no setting inside the machine prevents, and which every sleeping loop inherits."""
+    from modpack.runtime.realtime import WakeLatency
+
     gaps_05 = gaps_1 = 0
     longest = 0.0
     clock = time.perf_counter
-    t_end = clock() + seconds
-    last = clock()
-    while last < t_end:
-        now = clock()
-        gap = now - last
-        if gap > 0.0005:
-            gaps_05 += 1
-            if gap > 0.001:
-                gaps_1 += 1
-            longest = max(longest, gap)
-        last = now
+    with WakeLatency(wake_latency_us):
+        t_end = clock() + seconds
+        last = clock()
+        while last < t_end:
+            now = clock()
+            gap = now - last
+            if gap > longest:
+                longest = gap
+            if gap > 0.0005:
+                gaps_05 += 1
+                if gap > 0.001:
+                    gaps_1 += 1
+            last = now
     return {"seconds": seconds, "gaps_over_0_5_ms": gaps_05, "gaps_over_1_ms": gaps_1, "longest_ms": longest * 1e3}
 
 

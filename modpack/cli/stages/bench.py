@@ -119,8 +119,8 @@ def register(app: typer.Typer) -> None:
         console.print("compute only runs ticks back to back; the loop's compute column is the same work right "
                       "after each tick's sleep (cold caches and a CPU waking up cost several times more on a VM)",
                       highlight=False)
-        stalls = host_stalls(3.0)
-        console.print(f"host stalls (a thread that never sleeps, {stalls['seconds']:g} s): "
+        stalls = host_stalls(3.0, wake)
+        console.print(f"host stalls (a thread that never sleeps, same wake-up request, {stalls['seconds']:g} s): "
                       f"{stalls['gaps_over_0_5_ms']} gaps over 0.5 ms, {stalls['gaps_over_1_ms']} over 1 ms, longest "
                       f"{stalls['longest_ms']:.2f} ms; each one lands in some tick's period error", highlight=False)
         w = predicted_wire_ms(r["servos"], fast=r["sync_read"] == "Fast Sync Read")
