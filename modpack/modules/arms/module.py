@@ -198,7 +198,9 @@ class ArmsModule(Module):
             extra += ", plain sync read"  # slower than Fast Sync Read; the driver's read_note says why
         late = f", late {self.counts['late']}" if self.counts["late"] else ""
         haptic = ", haptics on" if any(c.haptic is not None for c in getattr(self, "controllers", {}).values()) else ""
-        return f"{head}{extra}{late}{haptic}"
+        note = getattr(self, "calibration_note", "")
+        uncalibrated = f", {note}" if note.startswith("uncalibrated") else ""
+        return f"{head}{extra}{late}{haptic}{uncalibrated}"
 
     def teardown(self) -> None:
         errors = []
