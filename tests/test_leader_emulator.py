@@ -300,8 +300,20 @@ def test_modpack_leader_emulate_serves_any_sdk_client():
         ph = PacketHandler(2.0)
         assert port.openPort() and port.setBaudRate(4_000_000)
         model, result, _ = ph.ping(port, 2)
+        # the SDK's own group Fast Sync Read against the plain one, present position of servos 1-3
+        from dynamixel_sdk import GroupSyncRead
+
+        positions = {}
+        for fast in (True, False):
+            group = GroupSyncRead(port, ph, dxl.PRESENT_POSITION[0], 4)
+            for dxl_id in (1, 2, 3):
+                group.addParam(dxl_id)
+            assert (group.fastSyncRead() if fast else group.txRxPacket()) == COMM_SUCCESS
+            positions[fast] = [dxl.signed(group.getData(i, dxl.PRESENT_POSITION[0], 4), 4) for i in (1, 2, 3)]
         port.closePort()
         assert (result, model) == (COMM_SUCCESS, 1020)
+        # the same pose, to within what a falling joint moves in the few ms between the reads
+        assert all(abs(a - b) < 60 for a, b in zip(positions[True], positions[False])), positions
     finally:
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=20)
