@@ -137,7 +137,6 @@ class DriverStats:
     write_time: float = 0.0
 
 
-SYNC_READ_MODES = ("auto", "fast", "plain")
 FAST_TRIALS = 3  # Fast Sync Reads that must all succeed at start before the loop relies on it
 FAST_GIVE_UP = 3  # ticks in a row whose Fast Sync Read failed and whose plain retry did not: then plain only
 
@@ -149,8 +148,8 @@ class LeaderDriver:
                  current_limits_ma: Sequence[Optional[float]], gripper_limit_ma: Optional[float] = None,
                  watchdog_s: float = 0.1, retries: int = 3, latency_ms: float = 4.0,
                  gripper_goal: Optional[float] = None, sync_read: str = "auto"):
-        if sync_read not in SYNC_READ_MODES:
-            raise DriverError(f"{arm} leader: sync_read must be one of {', '.join(SYNC_READ_MODES)}, not {sync_read!r}")
+        if sync_read not in dxl.SYNC_READ_MODES:
+            raise DriverError(f"{arm} leader: sync_read must be one of {', '.join(dxl.SYNC_READ_MODES)}, not {sync_read!r}")
         self.sync_read = sync_read  # auto: Fast Sync Read if the servos answer it at start; fast: required; plain: never
         self.fast = False  # the loop reads with Fast Sync Read (decided in open())
         self.read_note = "Sync Read"  # how the loop reads, and why, for the operator
@@ -165,6 +164,8 @@ class LeaderDriver:
         self.gripper_goal = gripper_goal  # rad, servo angle the trigger springs back to (None: where it is)
         self.rows: list[ServoRow] = list(motors.servos)
         self.ids = [r.bus_id for r in self.rows]
+        # the first bytes of this bus's Fast Sync Read answer, which every block's CRC covers
+        self._fast_head = dxl.fast_status_head(len(self.ids) * (dxl.STATE_BLOCK[1] + 4))
         self.actuated_rows = [r for r in motors.joints if r.actuated]
         limits = list(current_limits_ma)
         if len(limits) != motors.dof:
@@ -415,29 +416,21 @@ class LeaderDriver:
     def _collect(self):
         """The replies to the sync read just sent: a BusReading, or a string saying what failed."""
         port, ph = self.port, self.ph
-        n = len(self.ids)
-        position, velocity, current = np.empty(n), np.empty(n), np.empty(n)
         length = dxl.STATE_BLOCK[1]
-        alerts = []
-        for k, dxl_id in enumerate(self.ids):
+        blocks = []
+        for dxl_id in self.ids:
             data, result, error = ph.readRx(port, dxl_id, length)
             if result != COMM_SUCCESS or len(data) != length:
                 port.is_using = False
                 return f"no valid reply from {self._label(dxl_id)} ({ph.getTxRxResult(result)})"
-            if error & dxl.ALERT_BIT:
-                alerts.append(dxl_id)
-            elif error & 0x7F:
-                return f"{self._label(dxl_id)} answered with {dxl.STATUS_ERRORS.get(error & 0x7F, 'an error')}"
-            self._decode(k, bytes(data), current, velocity, position)
-        if alerts:
-            self._alert(alerts[0])
-        return BusReading(stamp=time.monotonic(), position=position, velocity=velocity, current=current, bus_time=0.0)
+            blocks.append((dxl_id, error, bytes(data)))
+        return self._reading(blocks)
 
     def _collect_fast(self):
-        """The one packet answering the Fast Sync Read just sent: every block's id, error byte
-        and CRC checked against the header this read expects (the SDK checks only the packet's
-        CRC, over whatever LEN it was sent), then the same BusReading as `_collect`; or a
-        string saying what failed."""
+        """The one packet answering the Fast Sync Read just sent: every block's id and CRC
+        checked against the header this read expects (the SDK checks only the packet's CRC, over
+        whatever LEN it was sent), then the same BusReading as `_collect`; or a string saying
+        what failed."""
         port, ph = self.port, self.ph
         n, length = len(self.ids), dxl.STATE_BLOCK[1]
         size = length + 4  # ERR, ID, data, CRC
@@ -448,31 +441,35 @@ class LeaderDriver:
         if len(data) != n * size:
             return f"a Fast Sync Read reply of {len(data)} bytes, not {n * size} from the broadcast id"
         raw = bytes(data)
-        head = dxl.fast_status_head(n * size)
-        position, velocity, current = np.empty(n), np.empty(n), np.empty(n)
-        alerts = []
+        blocks = []
         for k, dxl_id in enumerate(self.ids):
             at = k * size
             if raw[at + 1] != dxl_id:
                 return f"Fast Sync Read block {k + 1} is from servo {raw[at + 1]}, expected {self._label(dxl_id)}"
             end = at + 2 + length
-            if dxl.crc16(head + raw[:end]) != int.from_bytes(raw[end:end + 2], "little"):  # LEN included
+            if dxl.crc16(self._fast_head + raw[:end]) != int.from_bytes(raw[end:end + 2], "little"):  # LEN included
                 return f"bad CRC in the Fast Sync Read block of {self._label(dxl_id)}"
-            error = raw[at]
+            blocks.append((dxl_id, raw[at], raw[at + 2:end]))
+        return self._reading(blocks)
+
+    def _reading(self, blocks: list[tuple[int, int, bytes]]):
+        """Every servo's (id, status error byte, STATE_BLOCK bytes), in `ids` order, as one
+        BusReading in servo units; an error number fails the read (a string saying so), a
+        hardware alert raises ServoAlert once every servo has been seen."""
+        n = len(blocks)
+        position, velocity, current = np.empty(n), np.empty(n), np.empty(n)
+        alerts = []
+        for k, (dxl_id, error, raw) in enumerate(blocks):
             if error & dxl.ALERT_BIT:
                 alerts.append(dxl_id)
             elif error & 0x7F:
                 return f"{self._label(dxl_id)} answered with {dxl.STATUS_ERRORS.get(error & 0x7F, 'an error')}"
-            self._decode(k, raw[at + 2:end], current, velocity, position)
+            current[k] = dxl.signed(int.from_bytes(raw[0:2], "little"), 2) * self.rows[k].current_unit_ma
+            velocity[k] = dxl.signed(int.from_bytes(raw[2:6], "little"), 4) * dxl.VELOCITY_UNIT
+            position[k] = dxl.signed(int.from_bytes(raw[6:10], "little"), 4) * dxl.POSITION_UNIT
         if alerts:
             self._alert(alerts[0])
         return BusReading(stamp=time.monotonic(), position=position, velocity=velocity, current=current, bus_time=0.0)
-
-    def _decode(self, k: int, raw: bytes, current: np.ndarray, velocity: np.ndarray, position: np.ndarray) -> None:
-        """Servo k's Present Current, Velocity and Position (STATE_BLOCK) into servo units."""
-        current[k] = dxl.signed(int.from_bytes(raw[0:2], "little"), 2) * self.rows[k].current_unit_ma
-        velocity[k] = dxl.signed(int.from_bytes(raw[2:6], "little"), 4) * dxl.VELOCITY_UNIT
-        position[k] = dxl.signed(int.from_bytes(raw[6:10], "little"), 4) * dxl.POSITION_UNIT
 
     def write_currents(self, current_ma: np.ndarray) -> None:
         """Goal Current for the actuated joints (mA, servo frame, motors.yaml order of the

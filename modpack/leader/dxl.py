@@ -29,6 +29,10 @@ def crc16(data) -> int:
     code (fastcrc): the SDK's pure-Python loop costs 4.5 us a packet."""
     return _crc16_umts(bytes(data))
 
+#: How the driver reads each tick (modules.arms.sync_read): Fast Sync Read when the servos
+#: answer it at start, else plain ("auto"); Fast Sync Read or refuse ("fast"); plain always.
+SYNC_READ_MODES = ("auto", "fast", "plain")
+
 
 def fast_status_head(block_bytes: int) -> bytes:
     """The first 8 bytes of the status packet answering a Fast Sync Read whose blocks (ERR, ID,

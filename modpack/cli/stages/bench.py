@@ -80,7 +80,9 @@ def register(app: typer.Typer) -> None:
         slice_req = None if slice_us < 0 else slice_us
         if slice_req is not None and slice_req < 100:
             raise fail("bench leader: --slice-us must be at least 100 (the kernel's shortest slice), or -1", code=2)
-        if sync_read not in ("auto", "fast", "plain"):
+        from modpack.leader.dxl import SYNC_READ_MODES
+
+        if sync_read not in SYNC_READ_MODES:
             raise fail(f"bench leader: --sync-read must be auto, fast or plain, not {sync_read!r}", code=2)
         from modpack.leader.bench import bus_loop, compute_tick, host_stalls, pacer_floor, predicted_wire_ms
         from modpack.leader.driver import DriverError

@@ -59,8 +59,7 @@ def fast_status_packet(blocks: list[tuple[int, int, bytes]], named: Optional[int
     as many as blocks; more when one stays silent and the packet stops short of its LEN);
     `corrupt` flips a bit of the last CRC."""
     size = 4 + len(blocks[0][2])  # ERR, ID, data, CRC
-    length = 1 + size * (len(blocks) if named is None else named)  # INST + every block (the last CRC is the packet's)
-    packet = bytearray(HEADER + bytes([BROADCAST_ID, length & 0xFF, length >> 8, STATUS]))
+    packet = bytearray(dxl.fast_status_head(size * (len(blocks) if named is None else named)))
     for dxl_id, error, data in blocks:
         packet += bytes([error, dxl_id]) + bytes(data)
         packet += crc16(bytes(packet)).to_bytes(2, "little")

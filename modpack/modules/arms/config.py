@@ -41,6 +41,8 @@ def validate(node) -> None:
         "latency_timer": (0.5, 32, False, False), "gripper_travel": (0, 3.14, True, False),
         "sim_friction_scale": (0, 10, False, False), "sim_hand_stiffness": (0, 1e4, False, False),
     })
-    check_choice("modules.arms.sync_read", node.get("sync_read"), ("auto", "fast", "plain"))
+    from modpack.leader.dxl import SYNC_READ_MODES
+
+    check_choice("modules.arms.sync_read", node.get("sync_read"), SYNC_READ_MODES)
     if node.current_limits not in ("leader", "gains"):
         raise ValueError(f"modules.arms.current_limits: '{node.current_limits}' is not one of leader, gains")
