@@ -20,6 +20,9 @@ def test_bench_leader_prints_every_case_and_what_it_ran_under():
     rows = [line for line in proc.stdout.splitlines() if line.startswith("│")]
     assert [r.split("│")[1].strip() for r in rows] == ["500", "500", "1000", "1000"]
     assert all(int(r.split("│")[3]) > 100 for r in rows)  # ticks/s: the loop ran
+    late, after = (int(rows[1].split("│")[k]) for k in (13, 14))
+    assert 0 <= after <= late  # late wakes after a stretched tick are some of the late wakes
+    assert "late wakes: ticks that woke over a quarter period late" in proc.stdout
     assert "no wake-up latency request" in proc.stdout
     assert "the servos read with Fast Sync Read" in proc.stdout
     assert "host stalls (a thread that never sleeps" in proc.stdout

@@ -212,13 +212,32 @@ def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float =
                 for d in drivers:
                     d.close()
     ms = lambda xs, q: float(np.percentile(np.asarray(xs) * 1e3, q))  # noqa: E731
+    tick_ms = (np.asarray(bus_t) + np.asarray(comp_t) + np.asarray(write_t)) * 1e3
     return {"leader": leader, "rate_hz": rate_hz, "busy": busy, "arms": arms,
+            **late_after_stretch(pacer.lateness_ms(), tick_ms, 1e3 / rate_hz),
             "ticks_per_s": pacer.measured_rate(), "period_err_p50_ms": pacer.period_error_ms(50),
             "period_err_p99_ms": pacer.period_error_ms(99), "overruns": pacer.overruns,
             "read_p50_ms": ms(bus_t, 50), "read_p99_ms": ms(bus_t, 99),
             "write_p50_ms": ms(write_t, 50), "compute_p50_ms": ms(comp_t, 50), "compute_p99_ms": ms(comp_t, 99),
             "servos": len(motors.servos), "retries": sum(d.stats.retries for d in drivers),
             "realtime": realtime_note, "sync_read": read_note}
+
+
+def late_after_stretch(late_ms: np.ndarray, tick_ms: np.ndarray, period_ms: float) -> dict:
+    """Where the late wake-ups come from. `late_ms[k]` is how late tick k woke (one per tick,
+    from the pacer), `tick_ms[k]` how long its work took (read, compute, write). A tick is
+    stretched when its work took over half a period and over three times the median: the CPU
+    was taken from the loop mid-tick. A late wake (over a quarter period) right after a
+    stretched tick was caused by it; the others came while the loop slept."""
+    n = min(len(late_ms) - 1, len(tick_ms))
+    wake = np.asarray(late_ms)[1:n + 1]  # the wake that follows tick k's work
+    work = np.asarray(tick_ms)[:n]
+    stretched = work > max(0.5 * period_ms, 3.0 * float(np.median(work))) if n else work > 0
+    late = wake > 0.25 * period_ms
+    return {"tick_p50_ms": float(np.median(work)) if n else 0.0,
+            "tick_p99_ms": float(np.percentile(work, 99)) if n else 0.0,
+            "stretched_ticks": int(stretched.sum()), "late_wakes": int(late.sum()),
+            "late_after_stretch": int((late & stretched).sum())}
 
 
 def host_stalls(seconds: float = 3.0, wake_latency_us: Optional[int] = 0) -> dict:

@@ -21,6 +21,7 @@ class RatePacer:
         self._last_wake: float | None = None
         self._errors: deque[float] = deque(maxlen=window)
         self._wakes: deque[float] = deque(maxlen=window)
+        self._late: deque[float] = deque(maxlen=window)  # s each wake came after its scheduled time
 
     def wait(self) -> float:
         """Sleep until the next tick; returns the wake-up time. A late tick is an overrun and
@@ -30,6 +31,7 @@ class RatePacer:
         if delay > 0:
             time.sleep(delay)
             now = time.monotonic()
+        self._late.append(max(0.0, now - self._next))
         if now - self._next > self.period:
             self.overruns += 1
             self._next = now + self.period
@@ -46,6 +48,11 @@ class RatePacer:
         if len(self._wakes) < 2:
             return 0.0
         return (len(self._wakes) - 1) / (self._wakes[-1] - self._wakes[0])
+
+    def lateness_ms(self) -> np.ndarray:
+        """How late each wake-up in the window came after its scheduled time (ms, one per tick,
+        oldest first): unlike the period error, a single late wake counts once."""
+        return np.asarray(self._late) * 1e3
 
     def period_error_ms(self, q: float) -> float:
         if not self._errors:

@@ -91,7 +91,8 @@ def register(app: typer.Typer) -> None:
                             "times per tick, all arms)",
                       title_justify="left")
         for col in ("rate Hz", "busy process", "ticks/s", "period err p50 ms", "p99 ms", "overruns",
-                    "floor p99 ms", "sync read p50 ms", "p99 ms", "sync write p50 ms", "compute p50 ms", "retries"):
+                    "floor p99 ms", "sync read p50 ms", "p99 ms", "sync write p50 ms", "compute p50 ms", "tick p99 ms",
+                    "late wakes", "after a stretched tick", "retries"):
             table.add_column(col, justify="right")
         cases = [(rate, busy) for rate in (500.0, 1000.0) for busy in (False, True)]
         with Progress(console=console, transient=True) as progress:
@@ -108,11 +109,16 @@ def register(app: typer.Typer) -> None:
                               f"{r['period_err_p50_ms']:.3f}", f"{r['period_err_p99_ms']:.3f}", str(r["overruns"]),
                               f"{floor['period_err_p99_ms']:.3f}",
                               f"{r['read_p50_ms']:.3f}", f"{r['read_p99_ms']:.3f}", f"{r['write_p50_ms']:.3f}",
-                              f"{r['compute_p50_ms']:.3f}", str(r["retries"]))
+                              f"{r['compute_p50_ms']:.3f}", f"{r['tick_p99_ms']:.3f}", str(r["late_wakes"]),
+                              str(r["late_after_stretch"]), str(r["retries"]))
                 progress.advance(task)
         console.print(table)
         console.print("floor: the same pacer sleeping with no work, beside the same busy process or not; the loop "
                       "cannot be steadier than it on this machine", highlight=False)
+        console.print("tick: the loop's own work (read, compute, write); late wakes: ticks that woke over a quarter "
+                      "period late; after a stretched tick: those that followed a tick whose work took over half a "
+                      "period and three times the median: the CPU was taken from the loop mid-tick (by the busy "
+                      "process sharing its core, or by the host)", highlight=False)
         console.print(f"every case: {r['realtime']}; the servos read with {r['sync_read']}", highlight=False)
         for name, haptics in ((leader_arm, False), ("rby1m_7dof", True)):
             c = compute_tick(name, haptics=haptics)
