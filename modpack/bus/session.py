@@ -20,6 +20,7 @@ import zenoh
 from modpack.bus import codec
 from modpack.bus.codec import DecodeError, Message
 from modpack.bus.keys import ALIVE_PREFIX
+from modpack.runtime.stats import ArrivalTimes
 
 M = TypeVar("M", bound=Message)
 
@@ -74,50 +75,44 @@ class StreamStats:
     WINDOW = 4096
 
     def __init__(self) -> None:
-        self.count = 0
         self.dropped = 0
         self.decode_errors = 0
         self.last_seq: Optional[int] = None
-        self.last_arrival: Optional[float] = None
         self.latencies: deque[float] = deque(maxlen=self.WINDOW)
-        self.arrivals: deque[float] = deque(maxlen=self.WINDOW)
-        self.first_arrival: Optional[float] = None
+        self.arrivals = ArrivalTimes(self.WINDOW)
+
+    @property
+    def count(self) -> int:
+        return self.arrivals.count
 
     def record(self, msg: Message, now: float) -> None:
-        self.count += 1
         if self.last_seq is not None and msg.seq > self.last_seq + 1:
             self.dropped += msg.seq - self.last_seq - 1
         self.last_seq = msg.seq
-        self.last_arrival = now
-        if self.first_arrival is None:
-            self.first_arrival = now
-        self.arrivals.append(now)
+        self.arrivals.add(now)
         if msg.stamp > 0:
             self.latencies.append(now - msg.stamp)
 
     def rate(self, now: float, window: float = 1.0) -> float:
         """Messages per second over the last `window` seconds."""
-        # tuple() copies the deque without releasing the GIL; iterating it directly races
-        # with zenoh's callback thread appending ("deque mutated during iteration").
-        recent = sum(1 for t in tuple(self.arrivals) if now - t <= window)
-        if self.first_arrival is not None and now - self.first_arrival < window:
-            return recent / max(now - self.first_arrival, 1e-3)
-        return recent / window
+        return self.arrivals.rate(now, window)
 
     def age(self, now: float) -> Optional[float]:
         """Seconds since the last message arrived (0 if it arrived after `now` was read)."""
-        return None if self.last_arrival is None else max(0.0, now - self.last_arrival)
+        return self.arrivals.age(now)
 
     def summary(self, now: float) -> dict:
         snapshot = tuple(self.latencies)
         lat = np.asarray(snapshot) * 1e3 if snapshot else None
+        age = self.age(now)
+        mean = self.arrivals.mean_rate()
         return {
             "count": self.count,
             "rate_hz": round(self.rate(now), 2),
-            "age_ms": None if self.last_arrival is None else round(max(0.0, now - self.last_arrival) * 1e3, 2),
+            "age_ms": None if age is None else round(age * 1e3, 2),
             "latency_p50_ms": None if lat is None else round(float(np.percentile(lat, 50)), 4),
             "latency_p99_ms": None if lat is None else round(float(np.percentile(lat, 99)), 4),
-            "mean_rate_hz": None if self.count < 2 else round((self.count - 1) / max(self.last_arrival - self.first_arrival, 1e-9), 2),
+            "mean_rate_hz": None if mean is None else round(mean, 2),
             "dropped": self.dropped,
             "decode_errors": self.decode_errors,
         }

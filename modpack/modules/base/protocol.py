@@ -21,11 +21,12 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
+
+from modpack.runtime.stats import ArrivalTimes
 
 MAX_POSITION = 1000.0  # m, a WebXR position farther than this from the session origin is garbage
 
@@ -101,10 +102,9 @@ class PoseInbox:
     def __init__(self, sink: Optional[Callable[[PoseSample], None]] = None):
         self._lock = threading.Lock()
         self._latest: Optional[PoseSample] = None
-        self._arrivals: deque[float] = deque(maxlen=self.WINDOW)
+        self.arrivals = ArrivalTimes(self.WINDOW)
         self._last_seq: dict[int, int] = {}
         self.sink = sink
-        self.count = 0
         self.rejected = 0
         self.out_of_order = 0
         self.last_reject = ""
@@ -117,8 +117,7 @@ class PoseInbox:
                 return False
             self._last_seq = {sample.connection: sample.seq}
             self._latest = sample
-            self._arrivals.append(sample.arrival)
-            self.count += 1
+            self.arrivals.add(sample.arrival)
         if self.sink is not None:
             self.sink(sample)
         return True
@@ -132,13 +131,15 @@ class PoseInbox:
     def latest(self) -> Optional[PoseSample]:
         return self._latest
 
+    @property
+    def count(self) -> int:
+        """Poses accepted since the start."""
+        return self.arrivals.count
+
     def rate(self, now: Optional[float] = None, window: float = 1.0) -> float:
         """Poses per second over the last `window` seconds."""
-        now = time.monotonic() if now is None else now
-        return self.rate_between(now - window, now)
+        return self.arrivals.rate(time.monotonic() if now is None else now, window)
 
     def rate_between(self, start: float, end: float) -> float:
         """Mean pose rate (Hz) over [start, end], from the arrival times kept."""
-        with self._lock:
-            n = sum(1 for t in self._arrivals if start <= t <= end)
-        return n / max(end - start, 1e-9)
+        return self.arrivals.rate_between(start, end)

@@ -28,7 +28,6 @@ import signal
 import socket
 import threading
 import time
-from collections import deque
 from concurrent import futures
 from pathlib import Path
 from typing import Callable, Optional
@@ -40,6 +39,7 @@ from scipy.spatial.transform import Rotation
 
 from modpack.modules.head import avp
 from modpack.modules.head.mapping import base_pose, headset_pose_for
+from modpack.runtime.stats import ArrivalTimes
 
 HeadSource = Callable[[float], Optional[np.ndarray]]
 
@@ -82,8 +82,7 @@ class VideoReceiver:
     def __init__(self, host: str, port: int, connect_timeout: float = 10.0):
         self.host, self.port = host, port
         self.connect_timeout = connect_timeout
-        self.frames = 0
-        self.arrivals: deque[float] = deque(maxlen=512)
+        self.arrivals = ArrivalTimes(512)  # when each video frame was decoded
         self.last_image: np.ndarray | None = None  # BGR, as decoded
         self.state = "connecting"
         self.error = ""
@@ -95,8 +94,12 @@ class VideoReceiver:
         self._thread.start()
         return self
 
+    @property
+    def frames(self) -> int:
+        return self.arrivals.count
+
     def rate(self, now: float, window: float = 2.0) -> float:
-        return sum(1 for t in list(self.arrivals) if now - t <= window) / window
+        return self.arrivals.rate(now, window)
 
     def stop(self, timeout: float = 1.0) -> None:
         loop, done = self._loop, self._done
@@ -153,8 +156,7 @@ class VideoReceiver:
         while True:
             frame = await track.recv()
             image = frame.to_ndarray(format="bgr24")
-            self.frames += 1
-            self.arrivals.append(time.monotonic())
+            self.arrivals.add(time.monotonic())
             self.last_image = image
             self.state = "receiving"
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -22,6 +21,7 @@ import grpc
 import numpy as np
 
 from modpack.modules.head import avp
+from modpack.runtime.stats import ArrivalTimes
 
 
 @dataclass
@@ -65,12 +65,10 @@ class HeadsetClient:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._latest: HeadPose | None = None
-        self._arrivals: deque[float] = deque(maxlen=self.WINDOW)
+        self.arrivals = ArrivalTimes(self.WINDOW)
         self._thread: threading.Thread | None = None
         self._channel: grpc.Channel | None = None
         self._call = None
-        self.count = 0
-        self.first_arrival: float | None = None
         self.rejected = 0
         self.connects = 0
         self.state = "connecting"
@@ -98,35 +96,22 @@ class HeadsetClient:
         with self._lock:
             return self._latest
 
+    @property
+    def count(self) -> int:
+        """Poses accepted since the start."""
+        return self.arrivals.count
+
     def rate(self, now: float, window: float = 1.0) -> float:
         """Poses per second over the last `window` seconds."""
-        with self._lock:
-            return sum(1 for t in self._arrivals if now - t <= window) / window
+        return self.arrivals.rate(now, window)
 
     def age(self, now: float) -> float | None:
-        pose = self.latest()
-        return None if pose is None else now - pose.arrival
-
-    def gaps_ms(self) -> tuple[float, float] | None:
-        """p50 and max time between consecutive poses (ms) over the kept window."""
-        with self._lock:
-            arrivals = np.asarray(self._arrivals)
-        if arrivals.size < 3:
-            return None
-        gaps = np.diff(arrivals) * 1e3
-        return float(np.percentile(gaps, 50)), float(gaps.max())
-
-    def mean_rate(self) -> float | None:
-        """Poses per second from the first to the latest pose."""
-        pose = self.latest()
-        if pose is None or self.count < 2 or pose.arrival <= self.first_arrival:
-            return None
-        return (self.count - 1) / (pose.arrival - self.first_arrival)
+        return self.arrivals.age(now)
 
     def summary(self, now: float) -> dict:
         age = self.age(now)
-        gaps = self.gaps_ms()
-        mean = self.mean_rate()
+        gaps = self.arrivals.gaps_ms()
+        mean = self.arrivals.mean_rate()
         return {"state": self.state, "address": f"{self.ip}:{self.port}", "poses": self.count,
                 "rate_hz": round(self.rate(now), 1), "mean_rate_hz": None if mean is None else round(mean, 1),
                 "age_ms": None if age is None else round(age * 1e3, 1),
@@ -178,8 +163,5 @@ class HeadsetClient:
             self.rejected += 1
             return
         with self._lock:
-            self.count += 1
-            if self.first_arrival is None:
-                self.first_arrival = now
-            self._latest = HeadPose(matrix, now, self.count)
-            self._arrivals.append(now)
+            self._latest = HeadPose(matrix, now, self.count + 1)
+            self.arrivals.add(now)

@@ -32,7 +32,7 @@ from modpack.bus import keys
 from modpack.bus.messages import CameraFrame
 from modpack.modules.head import avp, webrtc_compat
 from modpack.runtime.ports import free_tcp_port
-from modpack.runtime.stats import p50_p99_max_ms
+from modpack.runtime.stats import ArrivalTimes, p50_p99_max_ms
 
 
 class VideoError(RuntimeError):
@@ -101,9 +101,8 @@ class HeadVideo:
         self._lock = threading.Lock()
         self._latest: dict[str, _Latest] = {}
         self._latencies: deque[float] = deque(maxlen=self.WINDOW)
-        self._sends: deque[float] = deque(maxlen=self.WINDOW)
+        self.sends = ArrivalTimes(self.WINDOW)  # when each frame went to the encoder
         self._last_sent_stamp: float | None = None
-        self.frames_sent = 0
         self.repeats = 0
         self.no_frame = 0
         self.started = False
@@ -186,15 +185,18 @@ class HeadVideo:
             if stamp == self._last_sent_stamp:
                 self.repeats += 1
             self._last_sent_stamp = stamp
-            self.frames_sent += 1
-            self._sends.append(now)
+            self.sends.add(now)
             self._latencies.append(now - stamp)
         return bgr
 
     # -- figures
+    @property
+    def frames_sent(self) -> int:
+        return self.sends.count
+
     def rate(self, now: float, window: float = 2.0) -> float:
-        with self._lock:
-            return sum(1 for t in self._sends if now - t <= window) / window
+        """Frames per second handed to the encoder over the last `window` seconds."""
+        return self.sends.rate(now, window)
 
     def latency_ms(self) -> tuple[float, float, float] | None:
         """p50, p99, max of capture -> handed to the encoder (ms) over the kept window."""
