@@ -3,6 +3,7 @@ framing, control table, and every injected fault's documented behaviour."""
 
 from __future__ import annotations
 
+import errno
 import time
 from pathlib import Path
 
@@ -12,8 +13,8 @@ from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from modpack.leader import dxl
-from modpack.leader.driver import BusLost, LeaderDriver, ServoAlert
+from modpack.leader import dxl, usb_adapter
+from modpack.leader.driver import BusLost, DriverError, LeaderDriver, ServoAlert
 from modpack.leader.dxl import load_motors
 from modpack.leader.emulator import protocol as p
 from modpack.leader.emulator.process import EmulatorOptions, EmulatorProcess
@@ -438,3 +439,33 @@ def test_servos_that_stop_answering_fast_sync_read_are_read_plain(emulator, moto
         assert retries == FAST_GIVE_UP
         drv.read()
         assert drv.stats.retries == retries  # plain from then on: no timeout a tick
+
+
+def test_a_slow_usb_adapter_timer_is_lowered_before_the_first_packet(emulator, motors, tmp_path, monkeypatch):
+    name = Path(emulator.ports["left_arm"]).name
+    timer = tmp_path / name / "latency_timer"  # as ftdi_sio publishes it, for the emulator's pty
+    timer.parent.mkdir()
+    timer.write_text("64\n")
+    monkeypatch.setattr(usb_adapter, "SYSFS_USB_SERIAL", tmp_path)
+    with _driver(emulator, motors) as drv:
+        assert drv.adapter_note == f"{name} USB latency 64 -> 1 ms"
+        drv.read()
+    assert timer.read_text().strip() == "1"
+
+
+def test_a_slow_timer_that_cannot_be_lowered_stops_before_torque_on(emulator, motors, tmp_path, monkeypatch):
+    timer = tmp_path / Path(emulator.ports["left_arm"]).name / "latency_timer"
+    timer.parent.mkdir()
+    timer.write_text("64\n")
+    monkeypatch.setattr(usb_adapter, "SYSFS_USB_SERIAL", tmp_path)
+
+    def refuse(path):
+        raise PermissionError(errno.EACCES, "Permission denied", str(path))
+
+    monkeypatch.setattr(usb_adapter, "_lower", refuse)
+    with pytest.raises(DriverError, match=r"^left_arm leader: .* USB latency timer is 64 ms, above the 16 ms .*"
+                                          r"echo 1 \| sudo tee "):
+        _driver(emulator, motors).open()
+    state = emulator.state("left_arm")
+    assert state["torque_enables"] == [0] * 6 and not any(state["torque_on"])  # never configured nor enabled
+    assert state["counters"]["packets"] <= 2  # the torque-off broadcasts of close(), nothing that wants an answer

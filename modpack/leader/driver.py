@@ -7,7 +7,8 @@ Fast Sync Read (one status packet for the whole bus, each servo appending its bl
 later); otherwise the plain Sync Read, one status packet per servo. A failed read is retried
 with the plain Sync Read, whose packet per servo names the servo that does not answer.
 
-At start it checks each servo's model number against motors.yaml, turns torque off, sets
+Before the first packet it checks the USB adapter's latency timer (`usb_adapter`). At start
+it checks each servo's model number against motors.yaml, turns torque off, sets
 Return Delay Time to 0 (the factory's 500 us before every status packet would add up to 3.5 ms
 a plain Sync Read on seven servos), sets Operating Mode (0 current for actuated joints, 5
 current-based position for the gripper trigger), writes the Current Limit register from the
@@ -34,7 +35,7 @@ import numpy as np
 from dynamixel_sdk import BROADCAST_ID, COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PortHandler
 from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 
-from modpack.leader import dxl
+from modpack.leader import dxl, usb_adapter
 from modpack.leader.dxl import LeaderMotors, ServoRow
 from modpack.runtime.process import FatalError
 
@@ -153,6 +154,7 @@ class LeaderDriver:
         self.sync_read = sync_read  # auto: Fast Sync Read if the servos answer it at start; fast: required; plain: never
         self.fast = False  # the loop reads with Fast Sync Read (decided in open())
         self.read_note = "Sync Read"  # how the loop reads, and why, for the operator
+        self.adapter_note: Optional[str] = None  # what open() changed on the USB adapter (its latency timer)
         self._fast_misses = 0  # ticks in a row whose Fast Sync Read failed while a plain retry worked
         self.arm = arm
         self.port_name = port
@@ -251,6 +253,12 @@ class LeaderDriver:
         if not ok or not self.port.setBaudRate(self.baudrate):
             self.port = None
             raise DriverError(f"{self.arm} leader: {self.port_name} does not take {self.baudrate} bit/s")
+        try:  # before the first packet: with a 16 ms FTDI timer every servo would look dead
+            self.adapter_note = usb_adapter.ensure_latency(self.port_name, self.latency_ms,
+                                                           lambda: self.port.ser.set_low_latency_mode(True))
+        except usb_adapter.AdapterLatencyError as err:
+            self.close()  # torque off by broadcast, which needs no answer: harmless, and safe if a crashed run left it on
+            raise DriverError(f"{self.arm} leader: {err}") from None
         try:
             self._configure()
         except BaseException:

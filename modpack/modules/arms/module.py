@@ -196,6 +196,9 @@ class ArmsModule(Module):
         extra = f", bus {self.bus_time * 1e3:.2f} ms/tick" if self.bus_time else ""
         if self.drivers and not all(d.fast for d in self.drivers.values()):
             extra += ", plain sync read"  # slower than Fast Sync Read; the driver's read_note says why
+        for driver in self.drivers.values():
+            if driver.adapter_note:
+                extra += f", {driver.adapter_note}"  # the USB latency timer open() lowered
         late = f", late {self.counts['late']}" if self.counts["late"] else ""
         haptic = ", haptics on" if any(c.haptic is not None for c in getattr(self, "controllers", {}).values()) else ""
         note = getattr(self, "calibration_note", "")
