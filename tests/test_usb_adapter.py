@@ -67,6 +67,12 @@ def test_a_timer_within_the_assumed_latency_is_left_alone(adapter):
     assert timer.read_text().strip() == "16"
 
 
+def test_a_1_ms_timer_is_fast_enough_for_any_assumed_latency(adapter):
+    port, sysfs, timer = adapter
+    timer.write_text("1\n")
+    assert ensure_latency(port, 0.5, sysfs=sysfs) is None  # modules.arms.latency_timer=0.5: the chip's floor is 1
+
+
 def test_ports_without_a_timer_are_left_alone(tmp_path):
     assert ensure_latency("/dev/pts/7", 1.0, sysfs=tmp_path) is None  # a pty (the emulator)
     assert ensure_latency("/dev/ttyACM0", 1.0, sysfs=tmp_path) is None  # CDC-ACM: no latency timer

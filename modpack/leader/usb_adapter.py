@@ -56,7 +56,8 @@ def ensure_latency(port: str, assumed_ms: float, low_latency: Optional[Callable[
     if path is None:
         return None
     current = _read(path)
-    if current is None or current <= assumed_ms:
+    limit = max(assumed_ms, LOWEST_MS)  # a chip at 1 ms is as fast as it goes, whatever the config assumes
+    if current is None or current <= limit:
         return None  # unreadable: not guessed at (the packet timeout will tell)
     name = path.parent.name
     if low_latency is not None:
@@ -65,7 +66,7 @@ def ensure_latency(port: str, assumed_ms: float, low_latency: Optional[Callable[
         except (OSError, ValueError, NotImplementedError):
             pass  # not this driver's ioctl: the sysfs file is the other way
         now = _read(path)
-        if now is not None and now <= assumed_ms:
+        if now is not None and now <= limit:
             return f"{name} USB latency {current} -> {now} ms (low-latency mode)"
     try:
         _lower(path)
@@ -75,7 +76,7 @@ def ensure_latency(port: str, assumed_ms: float, low_latency: Optional[Callable[
             f"modules.arms.latency_timer assumes, and it cannot be lowered ({err.strerror or err}); run "
             f"'echo {LOWEST_MS} | sudo tee {path}', or add the udev rule from the README (Arms)") from None
     now = _read(path)
-    if now is None or now > assumed_ms:
+    if now is None or now > limit:
         raise AdapterLatencyError(f"{port}: the adapter kept its USB latency timer at {now} ms after it was "
                                   f"set to {LOWEST_MS}; set modules.arms.latency_timer={now}")
     return f"{name} USB latency {current} -> {now} ms"
