@@ -230,12 +230,15 @@ def late_after_stretch(late_ms: np.ndarray, tick_ms: np.ndarray, period_ms: floa
     was taken from the loop mid-tick. A late wake (over a quarter period) right after a
     stretched tick was caused by it; the others came while the loop slept."""
     n = min(len(late_ms) - 1, len(tick_ms))
+    if n < 1:
+        return {"tick_p50_ms": 0.0, "tick_p99_ms": 0.0, "stretched_ticks": 0, "late_wakes": 0,
+                "late_after_stretch": 0}
     wake = np.asarray(late_ms)[1:n + 1]  # the wake that follows tick k's work
     work = np.asarray(tick_ms)[:n]
-    stretched = work > max(0.5 * period_ms, 3.0 * float(np.median(work))) if n else work > 0
+    median = float(np.median(work))
+    stretched = work > max(0.5 * period_ms, 3.0 * median)
     late = wake > 0.25 * period_ms
-    return {"tick_p50_ms": float(np.median(work)) if n else 0.0,
-            "tick_p99_ms": float(np.percentile(work, 99)) if n else 0.0,
+    return {"tick_p50_ms": median, "tick_p99_ms": float(np.percentile(work, 99)),
             "stretched_ticks": int(stretched.sum()), "late_wakes": int(late.sum()),
             "late_after_stretch": int((late & stretched).sum())}
 
