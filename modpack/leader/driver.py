@@ -139,7 +139,7 @@ class DriverStats:
 
 
 FAST_TRIALS = 3  # Fast Sync Reads that must all succeed at start before the loop relies on it
-FAST_GIVE_UP = 3  # ticks in a row whose Fast Sync Read failed and whose plain retry did not: then plain only
+FAST_GIVE_UP = 3  # ticks in a row whose Fast Sync Read failed while the plain retry worked: then plain only
 
 
 class LeaderDriver:

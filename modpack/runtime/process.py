@@ -43,7 +43,7 @@ class LoopProcess:
     #: only a policy-inference process may set this.
     allows_torch: ClassVar[bool] = False
     #: A control loop that must wake on time makes the `realtime` config's requests (CPU wake-up
-    #: latency, scheduler slice; runtime/realtime.py) while it runs; `realtime_requests` are they.
+    #: latency, scheduler slice; runtime/realtime.py) while it runs; `realtime_requests` holds them.
     realtime: ClassVar[bool] = False
 
     def __init__(self, cfg: DictConfig, bus: Bus, name: str, options: dict | None = None):

@@ -33,6 +33,7 @@ SCHEMA = ArmsModuleConfig
 def validate(node) -> None:
     """The ranges the schema's comments give (one line each, via config.validate.check_ranges)."""
     from modpack.config.validate import check_choice, check_ranges
+    from modpack.leader.dxl import SYNC_READ_MODES
 
     check_ranges(node, "modules.arms", {
         "rate_hz": (50, 2000, False, False), "engage_threshold": (0, 3.14, True, False),
@@ -41,8 +42,5 @@ def validate(node) -> None:
         "latency_timer": (0.5, 32, False, False), "gripper_travel": (0, 3.14, True, False),
         "sim_friction_scale": (0, 10, False, False), "sim_hand_stiffness": (0, 1e4, False, False),
     })
-    from modpack.leader.dxl import SYNC_READ_MODES
-
     check_choice("modules.arms.sync_read", node.get("sync_read"), SYNC_READ_MODES)
-    if node.current_limits not in ("leader", "gains"):
-        raise ValueError(f"modules.arms.current_limits: '{node.current_limits}' is not one of leader, gains")
+    check_choice("modules.arms.current_limits", node.get("current_limits"), ("leader", "gains"))
