@@ -2,7 +2,8 @@
 
 It subscribes to `cmd/<group>` and `cmd/base`, passes every command through the safety
 gates, steps the follower at `robot.bridge.rate_hz` and publishes `state/<group>`,
-`state/base`, `state/<group>/wrench` (groups with an F/T sensor), `camera/<name>` and a
+`state/base`, `state/<group>/wrench` (groups with an F/T sensor), `camera/<name>` (and
+`camera/<name>/depth` for an RGB-D camera) and a
 `bridge/status` report. The same loop serves every follower backend.
 """
 
@@ -14,7 +15,7 @@ import time
 from modpack.bridge.follower import Follower
 from modpack.bridge.safety import BaseCommandGate, JointCommandGate
 from modpack.bus import keys
-from modpack.bus.messages import BaseCommand, BaseState, BridgeStatus, CameraFrame, JointCommand, JointState, Wrench
+from modpack.bus.messages import BaseCommand, BaseState, BridgeStatus, CameraFrame, DepthFrame, JointCommand, JointState, Wrench
 from modpack.robots.model import RobotModel
 from modpack.runtime import registry
 from modpack.runtime.process import LoopProcess
@@ -54,6 +55,8 @@ class Bridge(LoopProcess):
         self.wrench_pubs = {name: bus.publisher(keys.wrench_stream(name), Wrench) for name in state.wrenches}
         self.base_pub = bus.publisher(keys.BASE_STATE, BaseState) if self.base_gate else None
         self.camera_pubs = {name: bus.publisher(keys.camera_stream(name), CameraFrame) for name in self.cfg.robot.cameras}
+        self.depth_pubs = {name: bus.publisher(keys.depth_stream(name), DepthFrame)
+                           for name, c in self.cfg.robot.cameras.items() if c.depth}
         self.status_pub = bus.publisher(keys.BRIDGE_STATUS, BridgeStatus)
         for name, gate in self.gates.items():
             bus.subscribe(keys.command_stream(name), JointCommand, self._joint_callback(gate))
@@ -86,6 +89,8 @@ class Bridge(LoopProcess):
             self._next_state = now + self.state_period
         for image in self.follower.camera_images(now):
             self.camera_pubs[image.camera].put(CameraFrame(capture_stamp=image.capture_stamp, image=image.image))
+            if image.depth is not None and image.camera in self.depth_pubs:
+                self.depth_pubs[image.camera].put(DepthFrame(capture_stamp=image.capture_stamp, depth=image.depth))
         if now >= self._next_status:
             self.status_pub.put(BridgeStatus(report=json.dumps(self.report())))
             self._next_status = now + STATUS_PERIOD

@@ -35,6 +35,7 @@ class CameraImage:
     camera: str
     capture_stamp: float  # s, monotonic time of exposure
     image: np.ndarray  # HxWx3 uint8
+    depth: np.ndarray | None = None  # HxW uint16 mm, for a camera with `depth: true`
 
 
 class Follower(ABC):

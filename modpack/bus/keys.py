@@ -19,6 +19,10 @@ def camera_stream(camera: str) -> str:
     return f"camera/{camera}"
 
 
+def depth_stream(camera: str) -> str:
+    return f"camera/{camera}/depth"
+
+
 BASE_COMMAND = "cmd/base"
 BASE_STATE = "state/base"
 BRIDGE_STATUS = "bridge/status"

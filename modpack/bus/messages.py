@@ -60,6 +60,16 @@ class CameraFrame(Message):
 
 
 @message
+class DepthFrame(Message):
+    """One depth image, HxW uint16 in millimetres (0: no reading), from an RGB-D camera; it
+    shares capture_stamp with the RGB frame taken at the same exposure."""
+
+    LARGE = True
+    capture_stamp: float
+    depth: np.ndarray
+
+
+@message
 class ProcessStats(Message):
     """Health of one process, published twice a second; `streams` is JSON (per-stream counters)."""
 

@@ -25,18 +25,42 @@ def _scene(width: int, height: int, seed: int) -> np.ndarray:
     return scene
 
 
+@lru_cache(maxsize=8)
+def _depth_scene(width: int, height: int) -> np.ndarray:
+    """Depth of the same scene (uint16 mm): a floor that recedes towards the top of the view
+    (0.5 m at the bottom to 4 m at the top), with a box 0.8 m away in the middle (read-only)."""
+    h, w = 2 * height, 2 * width
+    y, x = np.mgrid[0:h, 0:w]
+    depth = (4000 - 3500 * y / (h - 1)).astype(np.uint16)
+    box = (np.abs(x - w / 2) < w / 8) & (np.abs(y - h / 2) < h / 8)
+    depth[box] = 800
+    depth.flags.writeable = False
+    return depth
+
+
 class SyntheticCamera:
     PIXELS_PER_RAD = 300.0
 
-    def __init__(self, width: int, height: int, seed: int = 0):
+    def __init__(self, width: int, height: int, seed: int = 0, depth: bool = False):
         self.width, self.height = width, height
         self.scene = _scene(width, height, seed)
+        self.depth = depth
+        self.depth_scene = _depth_scene(width, height) if depth else None
         self.frames = 0
+
+    def _window(self, yaw: float, pitch: float) -> tuple[int, int]:
+        cx = int(np.clip(self.width / 2 + yaw * self.PIXELS_PER_RAD, 0, self.width))
+        cy = int(np.clip(self.height / 2 - pitch * self.PIXELS_PER_RAD, 0, self.height))
+        return cx, cy
+
+    def render_depth(self, yaw: float, pitch: float) -> np.ndarray:
+        """An HxW uint16 depth image (mm) looking at (yaw, pitch) rad, the RGB image's window."""
+        cx, cy = self._window(yaw, pitch)
+        return self.depth_scene[cy : cy + self.height, cx : cx + self.width].copy()
 
     def render(self, yaw: float, pitch: float) -> np.ndarray:
         """An HxWx3 uint8 image looking at (yaw, pitch) rad."""
-        cx = int(np.clip(self.width / 2 + yaw * self.PIXELS_PER_RAD, 0, self.width))
-        cy = int(np.clip(self.height / 2 - pitch * self.PIXELS_PER_RAD, 0, self.height))
+        cx, cy = self._window(yaw, pitch)
         image = self.scene[cy : cy + self.height, cx : cx + self.width].copy()
         self.frames += 1
         bar = (self.frames * 7) % self.width

@@ -29,7 +29,7 @@ class KinematicFollower(Follower):
         self._ee_prev = {name: None for name in self.wrench_groups}
         self._dt = 1.0 / float(cfg.bridge.rate_hz)
         self.cameras = {
-            name: (SyntheticCamera(c.width, c.height, seed=i), 1.0 / c.rate_hz, c.mount)
+            name: (SyntheticCamera(c.width, c.height, seed=i, depth=c.depth), 1.0 / c.rate_hz, c.mount)
             for i, (name, c) in enumerate(cfg.cameras.items())
         }
         self._next_capture = {name: 0.0 for name in self.cameras}
@@ -96,7 +96,8 @@ class KinematicFollower(Follower):
         camera, period, mount = self.cameras[name]
         self._next_capture[name] = max(self._next_capture[name] + period, now)
         yaw, pitch = self._view_direction(mount)
-        return [CameraImage(name, now, camera.render(yaw, pitch))]
+        image = camera.render(yaw, pitch)
+        return [CameraImage(name, now, image, camera.render_depth(yaw, pitch) if camera.depth else None)]
 
     def _view_direction(self, mount: str) -> tuple[float, float]:
         yaw = 0.0 if self.base_pose is None else float(self.base_pose[2])
