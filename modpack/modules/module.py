@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import ClassVar
 
 from modpack.runtime.process import LoopProcess
@@ -21,4 +22,15 @@ class Module(LoopProcess):
     @classmethod
     def drives(cls, cfg) -> list[str]:
         """The command streams this module owns: joint group names and/or "base"."""
+        return []
+
+    @classmethod
+    def outputs(cls, cfg) -> dict[str, type]:
+        """Data streams this module publishes beyond the command streams it drives, by stream
+        name -> message type (e.g. arms: leader/<arm>). Status and stats streams are not listed."""
+        return {}
+
+    @classmethod
+    def calibration_files(cls, cfg) -> list[Path]:
+        """Files this module reads its calibration from (whether or not they exist yet)."""
         return []

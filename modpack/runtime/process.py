@@ -84,9 +84,20 @@ class _StopFlag:
         self.stop = True
 
 
+def name_process(name: str) -> None:
+    """Show the process as `mp-<name>` in ps and top (Linux keeps 15 bytes of it)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(15, f"mp-{name}".encode()[:15], 0, 0, 0)  # PR_SET_NAME
+    except (OSError, AttributeError):
+        pass
+
+
 def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings, options: dict,
                ready_event, error_queue) -> None:
     """Entry point of a spawned process (see Supervisor)."""
+    name_process(name)
     flag = _StopFlag()
     parent = os.getppid()
     signal.signal(signal.SIGTERM, flag)

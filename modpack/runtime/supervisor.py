@@ -31,6 +31,7 @@ class ProcessSpec:
     name: str  # process name, unique; shown on the dashboard
     target: str  # "package.module:Class" of a LoopProcess subclass
     options: dict = field(default_factory=dict)  # extra settings for that class
+    stop_grace: float = STOP_GRACE  # s it gets to stop after SIGTERM before it is killed (the recorder closes an episode)
 
 
 @dataclass
@@ -79,6 +80,7 @@ class Supervisor:
         self.started_at = time.monotonic()
         self.phase = "starting"
         self._stop_reason: Optional[str] = None
+        self.bus: Optional[Bus] = None  # the supervisor's own bus connection, while it runs (for on_tick)
 
     # -- signals
     def _on_signal(self, signum, frame) -> None:
@@ -110,7 +112,7 @@ class Supervisor:
         )
         old_int = signal.signal(signal.SIGINT, self._on_signal)
         old_term = signal.signal(signal.SIGTERM, self._on_signal)
-        bus = Bus(settings, "supervisor")
+        bus = self.bus = Bus(settings, "supervisor")
         try:
             bus.subscribe(f"{STATS_PREFIX}/*", ProcessStats, self._on_stats)
             bus.subscribe(BRIDGE_STATUS, BridgeStatus, self._on_bridge_status)
@@ -125,6 +127,7 @@ class Supervisor:
             self._stop_all()
             self._drain_errors()
             time.sleep(0.2)  # final stats in flight
+            self.bus = None
             bus.close()
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
@@ -195,14 +198,15 @@ class Supervisor:
             proc = self.processes[name]
             if proc.exitcode is None:
                 proc.terminate()
-        deadline = time.monotonic() + STOP_GRACE
+        started = time.monotonic()
+        grace = {spec.name: spec.stop_grace for spec in self.specs}
         for name in reversed(list(self.processes)):
             proc = self.processes[name]
-            proc.join(max(0.0, deadline - time.monotonic()))
+            proc.join(max(0.0, started + grace[name] - time.monotonic()))
             if proc.exitcode is None:
                 proc.kill()
                 proc.join(1.0)
-                self.failures.append(Failure(name, f"did not stop within {STOP_GRACE:.0f} s and was killed"))
+                self.failures.append(Failure(name, f"did not stop within {grace[name]:.0f} s and was killed"))
 
     def _drain_errors(self) -> None:
         while True:

@@ -52,6 +52,16 @@ class ArmsModule(Module):
     def drives(cls, cfg) -> list[str]:
         return arms_setup.leader_arms(cfg)
 
+    @classmethod
+    def outputs(cls, cfg) -> dict[str, type]:
+        return {f"leader/{arm}": JointState for arm in arms_setup.leader_arms(cfg)}
+
+    @classmethod
+    def calibration_files(cls, cfg) -> list:
+        from modpack.modules.arms.calibration import calibration_path
+
+        return [calibration_path(cfg.modules.arms.calibration_dir, cfg.leader_arm.name)] if cfg.leader_arm else []
+
     # ------------------------------------------------------------------ setup
     def setup(self) -> None:
         cfg, a = self.cfg, self.acfg

@@ -76,6 +76,11 @@ class BaseModule(Module):
     def drives(cls, cfg) -> list[str]:
         return ["base"] if cfg.robot.base is not None else []
 
+    @classmethod
+    def calibration_files(cls, cfg) -> list[Path]:
+        path = cfg.modules.base.calibration
+        return [Path(path).expanduser()] if path else []
+
     # ------------------------------------------------------------------ life cycle
     def setup(self) -> None:
         cfg, mcfg = self.cfg, self.mcfg

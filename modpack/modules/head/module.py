@@ -45,6 +45,10 @@ class HeadModule(Module):
         group = cfg.robot.head_group
         return [group] if group else []
 
+    @classmethod
+    def outputs(cls, cfg) -> dict[str, type]:
+        return {TARGET_STREAM: HeadTarget}
+
     def __init__(self, cfg, bus, name, options=None):
         super().__init__(cfg, bus, name, options)
         head = cfg.modules.head
