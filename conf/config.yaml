@@ -6,6 +6,7 @@ defaults:
   - modules: []
   - gains: paper
   - task: cloth
+  - record: default
   - policy: diffusion
   - operator: hardware
   - bus: local
@@ -13,3 +14,4 @@ defaults:
 
 duration: null      # s, stop after this long; null runs until Ctrl-C
 dashboard: true     # live dashboard while running
+episodes: null      # modpack record: episodes to record unattended (each `duration` s long); null: you start and stop them

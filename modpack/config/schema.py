@@ -190,6 +190,23 @@ class PolicyConfig:
     epochs: int = 300  # passes over the data; [1, 100000]
 
 
+# --------------------------------------------------------------------------- record
+@dataclass
+class RecordConfig:
+    root: Optional[str] = None  # folder that holds one dataset folder per task; null: $XDG_DATA_HOME/modpack/datasets (~/.local/share/modpack/datasets)
+    image_codec: str = "jpeg"  # RGB frames: jpeg (imagecodecs, lossy), jpegxl (lossy, smaller, ~10x slower), png (lossless); depth is always lossless (zstd)
+    image_quality: int = 95  # codec quality; [1, 100] (jpeg/jpegxl); ignored by png
+    flush_interval: float = 1.0  # s, a writer flushes its buffered rows at least this often: the most a crash can lose; (0, 60]
+    min_free_gb: float = 2.0  # GB, below this much free space on the dataset's disk an episode is closed and no new one starts; [0, 1e6]
+    camera_writers: int = 1  # writer processes for the cameras (the other streams get one of their own); [1, 16]
+    shard_seconds: float = 10.0  # s of a joint/wrench/pose stream per shard file (fewer files; each flush rewrites the current shard; camera shards hold one flush interval); [1, 600]
+    stall_timeout: float = 0.5  # s, a stream silent this long during an episode is marked stalled in its health; (0, 60]
+    fsync: bool = True  # fsync each flushed shard and its metadata, so a power cut loses at most one flush interval
+    unattended_outcome: str = "success"  # outcome given to episodes recorded with `episodes=N` (no operator): success, failure
+    settle_time: float = 1.0  # s, unattended runs wait this long after start-up before the first episode; [0, 60]
+    close_timeout: float = 10.0  # s a writer may stay silent while it closes an episode before the recorder gives up on it (one still reporting is waited for); (0, 600]
+
+
 # --------------------------------------------------------------------------- operator
 @dataclass
 class ScriptedOperatorConfig:
@@ -238,10 +255,12 @@ class ModpackConfig:
     modules: Dict[str, Any] = field(default_factory=dict)  # modules=[arms,base,head,haptics]; each typed by its own schema (modpack/modules/<name>/config.py)
     gains: GainsConfig = MISSING  # gains=paper | soft
     task: Optional[TaskConfig] = None  # task=cloth | box
+    record: Optional[RecordConfig] = None  # record=default: where and how `modpack record` writes episodes
     policy: Optional[PolicyConfig] = None  # policy=diffusion
     operator: OperatorConfig = MISSING  # operator=hardware | scripted
     bus: BusConfig = MISSING  # bus=local
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)  # what control loops ask of the operating system
-    duration: Optional[float] = None  # s, stop the stage after this long; null runs until Ctrl-C; (0, 86400]
+    duration: Optional[float] = None  # s, stop the stage after this long; null runs until Ctrl-C; (0, 86400]; `modpack record episodes=N`: each episode's length
+    episodes: Optional[int] = None  # `modpack record` only: record this many episodes unattended, then stop; null: the operator starts and stops them; [1, 100000]
     dashboard: bool = True  # show the live dashboard while running
     extras: Dict[str, Any] = field(default_factory=dict)  # free-form settings of third-party modules

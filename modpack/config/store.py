@@ -15,6 +15,7 @@ _SCHEMAS = {
     "schema/leader_arm": schema.LeaderArmConfig,
     "schema/gains": schema.GainsConfig,
     "schema/task": schema.TaskConfig,
+    "schema/record": schema.RecordConfig,
     "schema/policy": schema.PolicyConfig,
     "schema/operator": schema.OperatorConfig,
     "schema/bus": schema.BusConfig,

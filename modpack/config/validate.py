@@ -46,6 +46,10 @@ RANGES = {
                "n_head": (1, 64, False, False), "n_emb": (16, 4096, False, False), "lr": (0, 1, True, False),
                "batch_size": (1, 4096, False, False), "epochs": (1, 100000, False, False)},
     "gains": {"haptic_gain": (0, 5, False, False)},
+    "record": {"image_quality": (1, 100, False, False), "flush_interval": (0, 60, True, False),
+               "min_free_gb": (0, 1e6, False, False), "camera_writers": (1, 16, False, False),
+               "shard_seconds": (1, 600, False, False), "stall_timeout": (0, 60, True, False),
+               "settle_time": (0, 60, False, False), "close_timeout": (0, 600, True, False)},
     "leader_arm": {"dof": (1, 10, False, False)},
 }
 CAMERA_RANGES = {"width": (16, 4096, False, False), "height": (16, 4096, False, False), "rate_hz": (0, 120, True, False)}
@@ -92,6 +96,11 @@ def validate(cfg: DictConfig) -> None:
             _fail("bus", f"endpoint '{endpoint}' is not a zenoh locator like tcp/192.168.1.20:7447")
     if cfg.duration is not None:
         check_range("duration", cfg.duration, 0, 86400, lo_open=True)
+    if cfg.get("episodes") is not None:
+        check_range("episodes", cfg.episodes, 1, 100000)
+    if cfg.get("record") is not None:
+        check_choice("record.image_codec", cfg.record.image_codec, ("jpeg", "jpegxl", "png"))
+        check_choice("record.unattended_outcome", cfg.record.unattended_outcome, ("success", "failure"))
     if cfg.operator.kind not in ("scripted", "hardware"):
         _fail("operator.kind", f"'{cfg.operator.kind}' is not one of scripted, hardware")
     if cfg.operator.kind == "scripted" and cfg.operator.scripted is None:
