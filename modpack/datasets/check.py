@@ -1,0 +1,47 @@
+"""`modpack data check`: every chunk of every stream decodes, and the streams agree in length."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from modpack.datasets.reader import DatasetError, Episode
+
+
+@dataclass
+class EpisodeCheck:
+    episode: str
+    problems: list[str] = field(default_factory=list)
+    rows: int = 0  # rows read back
+    chunks: int = 0  # shards read and decoded
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def check_episode(ep: Episode) -> EpisodeCheck:
+    result = EpisodeCheck(ep.name)
+    if not ep.committed:
+        result.problems.append("not committed (recover or discard it)")
+    try:
+        groups = ep.groups
+    except DatasetError as err:
+        result.problems.append(str(err))
+        return result
+    for stream, group in groups.items():
+        n = ep.rows(stream)
+        for column, arr in group.arrays():
+            if arr.shape[0] < n:
+                result.problems.append(f"{stream}/{column}: {arr.shape[0]} rows, the stream says {n}")
+                continue
+            step = arr.shards[0] if arr.shards else arr.chunks[0]
+            for start in range(0, n, step):
+                stop = min(n, start + step)
+                try:
+                    arr[start:stop]
+                    result.chunks += 1
+                    result.rows += stop - start
+                except Exception as err:  # a damaged chunk: name it and go on with the rest
+                    result.problems.append(f"{stream}/{column} rows {start}-{stop - 1}: does not decode "
+                                           f"({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''})")
+    return result

@@ -1,0 +1,221 @@
+"""The on-disk format of a dataset: the only module that knows where things are.
+
+    <root>/<task>/                    zarr v3 group, attrs {"modpack_dataset": FORMAT, "task": ...}
+      episode_000001/                 one group per episode; attrs: provenance, outcome, health
+        commit.json                   written last, atomically: the episode is complete
+        <stream>/                     one group per stream (e.g. leader/left_arm, camera/head)
+          t seq recv <fields...>      arrays of equal length; attrs {"stream", "message", "rows"}
+
+A writer grows a stream's arrays, writes the new rows, then sets the group's `rows`: the rows
+every array of the stream holds for sure. An episode without commit.json was cut short; the
+recovery (recovery.py) trims each stream to its `rows` and marks the episode recovered.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import warnings
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import zarr
+from zarr.codecs import Crc32cCodec, ZstdCodec
+
+from modpack.recording import image_codecs
+from modpack.recording.columns import Column
+
+FORMAT = 1
+COMMIT_FILE = "commit.json"
+EPISODE_RE = re.compile(r"^episode_(\d{6})$")
+OUTCOMES = ("success", "failure", "discard")
+
+
+class LayoutError(RuntimeError):
+    """A folder that is not what the layout says it should be (one line for the user)."""
+
+
+def default_root() -> Path:
+    """$XDG_DATA_HOME/modpack/datasets (~/.local/share/modpack/datasets)."""
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "modpack" / "datasets"
+
+
+def dataset_dir(root: Optional[str], task: str) -> Path:
+    return (Path(root).expanduser() if root else default_root()) / task
+
+
+def open_dataset(path: Path, task: str = "") -> zarr.Group:
+    """The dataset group at `path`, created (with its parents) when missing."""
+    path.mkdir(parents=True, exist_ok=True)
+    if (path / "zarr.json").exists():
+        group = zarr.open_group(str(path), mode="r+", zarr_format=3)
+        if group.attrs.get("modpack_dataset") is None:
+            raise LayoutError(f"{path} is a zarr group but not a modpack dataset")
+        return group
+    return zarr.open_group(str(path), mode="w", zarr_format=3, attributes={"modpack_dataset": FORMAT, "task": task})
+
+
+def is_dataset(path: Path) -> bool:
+    try:
+        meta = json.loads((path / "zarr.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return "modpack_dataset" in meta.get("attributes", {})
+
+
+def episode_names(dataset: Path) -> list[str]:
+    if not dataset.is_dir():
+        return []
+    return sorted(p.name for p in dataset.iterdir() if p.is_dir() and EPISODE_RE.match(p.name))
+
+
+def next_episode_name(dataset: Path) -> str:
+    names = episode_names(dataset)
+    last = int(EPISODE_RE.match(names[-1]).group(1)) if names else 0
+    return f"episode_{last + 1:06d}"
+
+
+def create_episode(dataset: Path, name: str, attrs: dict) -> Path:
+    path = dataset / name
+    if path.exists():
+        raise LayoutError(f"episode {path} exists already")
+    zarr.open_group(str(path), mode="w-", zarr_format=3, attributes=attrs)
+    fsync_paths([path / "zarr.json", path, dataset])
+    return path
+
+
+def episode_attrs(path: Path) -> dict:
+    try:
+        return dict(json.loads((path / "zarr.json").read_text()).get("attributes", {}))
+    except (OSError, ValueError) as err:
+        raise LayoutError(f"{path.name}: unreadable episode metadata ({err})") from None
+
+
+def update_episode_attrs(path: Path, attrs: dict) -> None:
+    group = zarr.open_group(str(path), mode="r+", zarr_format=3)
+    group.attrs.update(attrs)
+    fsync_paths([path / "zarr.json"])
+
+
+def is_committed(path: Path) -> bool:
+    return (path / COMMIT_FILE).exists()
+
+
+def read_commit(path: Path) -> dict:
+    return json.loads((path / COMMIT_FILE).read_text())
+
+
+def write_commit(path: Path, summary: dict) -> None:
+    """The commit marker: written to a temporary file, fsynced, then renamed into place."""
+    write_json_atomic(path / COMMIT_FILE, summary)
+
+
+def write_json_atomic(target: Path, doc: dict) -> None:
+    tmp = target.with_name(f".{target.name}.tmp")
+    with open(tmp, "w") as f:
+        json.dump(doc, f, indent=1, default=str)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, target)
+    fsync_paths([target.parent])
+
+
+def remove_episode(path: Path) -> None:
+    if not EPISODE_RE.match(path.name):
+        raise LayoutError(f"{path} is not an episode folder")
+    shutil.rmtree(path)
+
+
+def fsync_paths(paths) -> None:
+    """fsync files and folders (a folder's fsync makes new entries in it durable)."""
+    for p in paths:
+        try:
+            fd = os.open(p, os.O_RDONLY)
+        except FileNotFoundError:
+            continue
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+# ------------------------------------------------------------------------- streams
+def stream_path(episode: Path, stream: str) -> Path:
+    return episode.joinpath(*stream.split("/"))
+
+
+def create_stream(episode: Path, stream: str, message: str, columns: list[Column], chunk_rows: int,
+                  shard_rows: int, image_codec: str, image_quality: int) -> zarr.Group:
+    """The stream's group and one empty array per column."""
+    root = zarr.open_group(str(episode), mode="r+", zarr_format=3)
+    group = root.require_group(stream)
+    group.attrs.update({"stream": stream, "message": message, "rows": 0,
+                        "columns": {c.name: c.kind for c in columns}})
+    for col in columns:
+        inner = tuple(max(1, d) for d in col.shape)  # a chunk needs a non-zero size (an arm without gripper: shape (0,))
+        if col.kind in ("image", "depth"):
+            chunks = (1, *inner)
+            shards = (max(1, shard_rows), *inner)
+            if col.kind == "image":
+                serializer = image_codecs.image_codec(image_codec, image_quality)
+                compressors = [Crc32cCodec()]
+            else:
+                serializer, compressors = "auto", [ZstdCodec(level=3), Crc32cCodec()]
+        else:
+            chunks = (chunk_rows, *inner)
+            shards = (chunk_rows * max(1, shard_rows // chunk_rows), *inner)
+            serializer, compressors = "auto", [ZstdCodec(level=3), Crc32cCodec()]
+        # write_empty_chunks: every row is data (zarr would compare each chunk with the fill value)
+        kwargs = dict(name=col.name, shape=(0, *col.shape), chunks=chunks, shards=shards,
+                      compressors=compressors, fill_value=None, config={"write_empty_chunks": True})
+        if col.kind == "text":
+            group.create_array(dtype=str, **{k: v for k, v in kwargs.items() if k not in ("shards", "compressors")})
+        else:
+            group.create_array(dtype=col.dtype, serializer=serializer, **kwargs)
+    return group
+
+
+def stream_groups(episode: Path) -> dict[str, zarr.Group]:
+    """Every stream group of an episode, by stream name."""
+    found: dict[str, zarr.Group] = {}
+
+    def walk(group: zarr.Group) -> None:
+        for _, child in group.groups():
+            if "stream" in child.attrs:
+                found[str(child.attrs["stream"])] = child
+            walk(child)
+
+    with warnings.catch_warnings():  # zarr notes the commit marker as a file that is no zarr node
+        warnings.filterwarnings("ignore", message=f"Object at {COMMIT_FILE} is not recognized")
+        walk(zarr.open_group(str(episode), mode="r", zarr_format=3))
+    return dict(sorted(found.items()))
+
+
+def stream_rows(group: zarr.Group) -> int:
+    return int(group.attrs.get("rows", 0))
+
+
+def stream_arrays(group: zarr.Group) -> dict[str, zarr.Array]:
+    return {name: arr for name, arr in group.arrays()}
+
+
+def read_stream(group: zarr.Group, columns: Optional[list[str]] = None) -> dict[str, np.ndarray]:
+    """Every (or the named) column of a stream, its committed rows only."""
+    n = stream_rows(group)
+    arrays = stream_arrays(group)
+    return {name: arrays[name][:n] for name in (columns or arrays)}
+
+
+def disk_bytes(path: Path) -> int:
+    total = 0
+    for base, _, files in os.walk(path):
+        for f in files:
+            try:
+                total += os.path.getsize(os.path.join(base, f))
+            except OSError:
+                pass
+    return total

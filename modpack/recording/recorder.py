@@ -1,0 +1,272 @@
+"""The main recorder: it owns the episodes and writes no stream itself.
+
+It starts and stops episodes (on `record/control` commands, or by itself for `episodes=N`),
+writes each episode's metadata, tells the writers to open and close it, waits for every
+writer's report, and writes the commit marker last. It watches the free disk space and closes
+an episode cleanly below `record.min_free_gb`; a writer's write error closes it the same way.
+An episode whose writer vanished is left without its marker: the next `modpack record` or
+`modpack data check` recovers it.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections import deque
+from pathlib import Path
+from typing import Optional
+
+from modpack.recording import layout
+from modpack.recording.messages import (CONTROL_STREAM, EPISODE_STREAM, STATUS_STREAM, WRITER_PREFIX,
+                                        EpisodeEvent, RecordControl, RecorderStatus, WriterStatus)
+from modpack.recording.metadata import episode_metadata
+from modpack.runtime.process import FatalError, LoopProcess
+
+STATUS_PERIOD = 0.25  # s between status reports
+RESEND_PERIOD = 0.5  # s between repeats of an episode event no writer has answered yet
+DISK_CHECK_PERIOD = 1.0  # s between free-space checks while recording
+
+
+def free_gb(path: Path) -> float:
+    return shutil.disk_usage(path).free / 1e9
+
+
+class Recorder(LoopProcess):
+    kind = "recorder"
+
+    def __init__(self, cfg, bus, name, options=None):
+        super().__init__(cfg, bus, name, options)
+        self.rcfg = cfg.record
+        self.rate_hz = 20.0
+        self.writer_names: list[str] = list(self.options["writers"])
+        self.stream_names: list[str] = list(self.options["streams"])
+        self.dataset = layout.dataset_dir(self.rcfg.root, cfg.task.name)
+        self.unattended: Optional[int] = cfg.get("episodes")
+        self.episode_length = float(cfg.duration) if cfg.duration else float(cfg.task.max_episode_s)
+        self.max_episode_s = float(cfg.task.max_episode_s)
+        self.controls: deque = deque()
+        self.writer_reports: dict[str, dict] = {}
+        self.writer_heard: dict[str, float] = {}  # monotonic time of each writer's last report
+        self.writer_alive: dict[str, bool] = {}
+        self.state = "idle"  # idle | recording | closing | done
+        self.episode: Optional[str] = None
+        self.path: Optional[Path] = None
+        self.started = 0.0
+        self.until = 0.0
+        self.outcome: Optional[str] = None
+        self.stop_reason = ""
+        self.done: list[dict] = []  # episodes closed in this run: name, outcome, committed, duration
+        self.message = ""  # the last thing the operator must know (disk low, write error)
+        self.disk_free = float("inf")
+        self._quit = False
+        self._close_deadline = 0.0
+        self._next_status = 0.0
+        self._next_send = 0.0
+        self._next_disk = 0.0
+        self._ready_at = 0.0
+
+    # ------------------------------------------------------------------ setup
+    def setup(self) -> None:
+        try:
+            layout.open_dataset(self.dataset, self.cfg.task.name)
+        except (OSError, layout.LayoutError) as err:
+            raise FatalError(f"recorder: cannot open the dataset {self.dataset}: {err}") from None
+        self.disk_free = free_gb(self.dataset)
+        if self.disk_free < float(self.rcfg.min_free_gb):
+            raise FatalError(f"recorder: only {self.disk_free:.1f} GB free on {self.dataset}'s disk "
+                             f"(record.min_free_gb={self.rcfg.min_free_gb}): nothing would be recorded")
+        bus = self.bus
+        bus.subscribe(CONTROL_STREAM, RecordControl, self.controls.append)
+        for name in self.writer_names:
+            bus.subscribe(f"{WRITER_PREFIX}/{name}", WriterStatus, self._on_writer)
+        bus.watch_processes(self._on_alive)
+        self.event_pub = bus.publisher(EPISODE_STREAM, EpisodeEvent)
+        self.status_pub = bus.publisher(STATUS_STREAM, RecorderStatus)
+        self._ready_at = time.monotonic() + float(self.rcfg.settle_time)
+
+    def _on_writer(self, msg: WriterStatus) -> None:
+        try:
+            report = json.loads(msg.report)
+            name = report["writer"]
+        except (ValueError, KeyError, TypeError):
+            return
+        if name in self.writer_names:
+            self.writer_reports[name] = report
+            self.writer_heard[name] = time.monotonic()
+
+    def _on_alive(self, name: str, alive: bool) -> None:
+        if name in self.writer_names:
+            self.writer_alive[name] = alive
+
+    # ------------------------------------------------------------------ loop
+    def step(self, now: float) -> None:
+        while self.controls:
+            self._command(self.controls.popleft(), now)
+        if self.state == "recording":
+            if now >= self._next_disk:
+                self._check_disk(now)
+            if self._writer_errors():
+                self.message = "write error: " + "; ".join(self._writer_errors())
+                self._stop(now, self.outcome, "write error")
+            elif self.unattended and now - self.started >= self.episode_length:
+                self._stop(now, str(self.rcfg.unattended_outcome), "duration reached")
+            elif now - self.started >= self.max_episode_s:
+                self._stop(now, None, "task.max_episode_s reached")
+        if self.state in ("recording", "closing") and now >= self._next_send:
+            self._send_event()
+            self._next_send = now + RESEND_PERIOD
+        if self.state == "closing" and (self._writers_closed() or self._writers_silent(now)):
+            self._finalize()
+        if self.state == "idle":
+            if self._quit or (self.unattended and len(self.done) >= self.unattended):
+                self.state = "done"
+            elif self.unattended and now >= self._ready_at and self._writers_ready():
+                self._start(now)
+        if now >= self._next_status:
+            self._publish_status(now)
+            self._next_status = now + STATUS_PERIOD
+
+    def _command(self, msg: RecordControl, now: float) -> None:
+        cmd = msg.command
+        if cmd == "start" and self.state == "idle":
+            if not self._writers_ready():
+                self.message = "writers not ready yet"
+            else:
+                self._start(now)
+        elif cmd == "stop" and self.state == "recording":
+            self._stop(now, msg.outcome if msg.outcome in ("success", "failure") else None, "operator")
+        elif cmd == "discard" and self.state == "recording":
+            self._stop(now, "discard", "operator")
+        elif cmd == "quit":
+            self._quit = True
+            if self.state == "recording":
+                self._stop(now, None, "quit")
+
+    # ------------------------------------------------------------------ episodes
+    def _writers_ready(self) -> bool:
+        return all(n in self.writer_reports and self.writer_alive.get(n, True) for n in self.writer_names)
+
+    def _start(self, now: float) -> None:
+        self.disk_free = free_gb(self.dataset)
+        if self.disk_free < float(self.rcfg.min_free_gb):
+            self.message = f"disk low: {self.disk_free:.1f} GB free (record.min_free_gb={self.rcfg.min_free_gb}); not starting"
+            if self.unattended:
+                self._quit = True
+            return
+        self.episode = layout.next_episode_name(self.dataset)
+        try:
+            self.path = layout.create_episode(self.dataset, self.episode,
+                                              episode_metadata(self.cfg, self.stream_names, self.writer_names))
+        except (OSError, layout.LayoutError) as err:
+            self.message = f"cannot create {self.episode}: {err}"
+            self._quit = True
+            return
+        self.started = time.monotonic()
+        self.state, self.outcome, self.stop_reason, self.message = "recording", None, "", ""
+        self._next_send = 0.0
+        self._send_event()
+
+    def _stop(self, now: float, outcome: Optional[str], reason: str) -> None:
+        self.until = time.monotonic()
+        self.outcome, self.stop_reason = outcome, reason
+        self.state = "closing"
+        self._close_deadline = self.until + float(self.rcfg.close_timeout)
+        self._send_event()
+
+    def _send_event(self) -> None:
+        action = "open" if self.state == "recording" else "close"
+        self.event_pub.put(EpisodeEvent(action=action, episode=self.episode, path=str(self.path),
+                                        since=self.started, until=self.until if action == "close" else 0.0))
+
+    def _writer_errors(self) -> list[str]:
+        return [r["error"] for r in self.writer_reports.values()
+                if r.get("episode") == self.episode and r.get("state") == "error" and r.get("error")]
+
+    def _writers_closed(self) -> bool:
+        return all(self.episode in self.writer_reports.get(n, {}).get("closed", []) or not self.writer_alive.get(n, True)
+                   for n in self.writer_names)
+
+    def _writers_silent(self, now: float) -> bool:
+        """Every writer that has not closed the episode has been silent for record.close_timeout
+        (a writer that still reports is still writing: a loaded machine gets it done later)."""
+        waiting = [n for n in self.writer_names
+                   if self.episode not in self.writer_reports.get(n, {}).get("closed", []) and self.writer_alive.get(n, True)]
+        timeout = float(self.rcfg.close_timeout)
+        return now >= self._close_deadline and all(now - self.writer_heard.get(n, 0.0) > timeout for n in waiting)
+
+    def _check_disk(self, now: float) -> None:
+        self._next_disk = now + DISK_CHECK_PERIOD
+        try:
+            self.disk_free = free_gb(self.dataset)
+        except OSError:
+            return
+        if self.disk_free < float(self.rcfg.min_free_gb):
+            self.message = (f"disk low: {self.disk_free:.2f} GB free (record.min_free_gb={self.rcfg.min_free_gb}): "
+                            f"{self.episode} closed; no new episode starts")
+            self._quit = bool(self.unattended)
+            self._stop(now, self.outcome, "disk space low")
+
+    def _finalize(self) -> None:
+        closed = [n for n in self.writer_names if self.episode in self.writer_reports.get(n, {}).get("closed", [])]
+        missing = [n for n in self.writer_names if n not in closed]
+        health: dict = {}
+        errors = []
+        for name in closed:
+            report = self.writer_reports[name]
+            health.update(report.get("health", {}))
+            if report.get("error"):
+                errors.append(report["error"])
+        duration = self.until - self.started
+        attrs = {"state": "closed" if not missing else "incomplete", "outcome": self.outcome,
+                 "stopped_by": self.stop_reason, "duration_s": round(duration, 4),
+                 "ended_wall": time.time(), "health": health, "write_errors": errors,
+                 "missing_writers": missing}
+        committed = False
+        try:
+            layout.update_episode_attrs(self.path, attrs)
+            if not missing:
+                layout.write_commit(self.path, {"episode": self.episode, "outcome": self.outcome,
+                                                "duration_s": round(duration, 4),
+                                                "rows": {s: h.get("rows") for s, h in health.items()},
+                                                "write_errors": errors, "recovered": False})
+                committed = True
+        except OSError as err:
+            errors.append(f"episode metadata: {err}")
+        if missing:
+            self.message = (f"{self.episode}: writer {', '.join(missing)} did not close it; it stays uncommitted "
+                            "(modpack data check --recover keeps what was flushed)")
+        self.done.append({"episode": self.episode, "outcome": self.outcome, "committed": committed,
+                          "duration_s": round(duration, 2), "stopped_by": self.stop_reason, "errors": errors})
+        self.state, self.episode, self.path = "idle", None, None
+
+    # ------------------------------------------------------------------ status
+    def _publish_status(self, now: float) -> None:
+        streams: dict = {}
+        for report in self.writer_reports.values():
+            if report.get("episode") == self.episode and self.episode is not None:
+                streams.update(report.get("streams", {}))
+        report = {"state": self.state, "episode": self.episode, "dataset": str(self.dataset),
+                  "elapsed_s": round(now - self.started, 2) if self.state in ("recording", "closing") else None,
+                  "done": self.done, "disk_free_gb": round(self.disk_free, 2), "message": self.message,
+                  "writers": {n: {"state": self.writer_reports.get(n, {}).get("state", "starting"),
+                                  "alive": self.writer_alive.get(n, True)} for n in self.writer_names},
+                  "streams": streams, "unattended": self.unattended}
+        self.status_pub.put(RecorderStatus(report=json.dumps(report)))
+
+    def status(self) -> str:
+        if self.state == "recording":
+            return f"recording {self.episode} ({time.monotonic() - self.started:.0f} s)"
+        return f"{self.state}; {len(self.done)} episodes" + (f"; {self.message}" if self.message else "")
+
+    def teardown(self) -> None:
+        """Stopped while an episode is open: close it, wait for the writers, commit."""
+        if self.state not in ("recording", "closing"):
+            return
+        if self.state == "recording":
+            self._stop(time.monotonic(), None, "stopped")
+        while not (self._writers_closed() or self._writers_silent(time.monotonic())):
+            self._send_event()
+            time.sleep(0.05)
+        self._finalize()
+        self._publish_status(time.monotonic())

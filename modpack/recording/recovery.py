@@ -1,0 +1,63 @@
+"""Episodes a crash left without their commit marker: find them, recover or discard them.
+
+Recovering trims every stream to the rows its writer had flushed (`rows`, set after the data
+it names), removes the temporary files of an interrupted write, and writes the marker with
+`recovered: true`. Nothing committed is ever touched.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import zarr
+
+from modpack.recording import layout
+
+
+def uncommitted(dataset: Path) -> list[Path]:
+    return [dataset / n for n in layout.episode_names(dataset) if not layout.is_committed(dataset / n)]
+
+
+def _remove_partials(episode: Path) -> int:
+    removed = 0
+    for path in episode.rglob("*.partial"):
+        path.unlink(missing_ok=True)
+        removed += 1
+    return removed
+
+
+def recover(episode: Path) -> dict:
+    """Trim every stream to its flushed rows; commit the episode marked recovered."""
+    partials = _remove_partials(episode)
+    rows = {}
+    last_recv = None
+    if (episode / "zarr.json").exists():
+        for stream, group in layout.stream_groups(episode).items():
+            writable = zarr.open_group(str(layout.stream_path(episode, stream)), mode="r+", zarr_format=3)
+            n = layout.stream_rows(writable)
+            for _, arr in writable.arrays():
+                if arr.shape[0] != n:
+                    arr.resize((n, *arr.shape[1:]))
+            rows[stream] = n
+            if n and "recv" in dict(writable.arrays()):
+                t = float(writable["recv"][n - 1])
+                last_recv = t if last_recv is None else max(last_recv, t)
+        attrs = layout.episode_attrs(episode)
+    else:  # the crash came before the episode's own metadata was written
+        zarr.open_group(str(episode), mode="w", zarr_format=3, attributes={"modpack_episode": 1})
+        attrs = {}
+    started = attrs.get("started_monotonic")
+    duration = None if started is None or last_recv is None else round(last_recv - started, 4)
+    summary = {"episode": episode.name, "outcome": attrs.get("outcome"), "recovered": True,
+               "recovered_wall": time.time(), "rows": rows, "partial_files_removed": partials,
+               "duration_s": duration, "write_errors": attrs.get("write_errors", [])}
+    layout.update_episode_attrs(episode, {"state": "recovered", "recovered": True,
+                                          "stopped_by": attrs.get("stopped_by") or "crash",
+                                          "duration_s": duration})
+    layout.write_commit(episode, summary)
+    return summary
+
+
+def discard(episode: Path) -> None:
+    layout.remove_episode(episode)

@@ -1,0 +1,184 @@
+"""One stream's writer: rows buffered in memory, written in blocks, and its health.
+
+A 500 Hz stream never appends row by row (one zarr append costs milliseconds): rows wait in
+memory until `flush()`, which the writer process calls at most every `record.flush_interval`.
+A flush grows every array of the stream, writes the block, then sets the group's `rows`, so a
+crash at any point leaves `rows` naming only rows that every array holds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from modpack.bus.codec import Message
+from modpack.recording import layout
+from modpack.recording.columns import Column, capture_time, columns_for, stack
+
+
+class StreamWriteError(RuntimeError):
+    """Writing a stream failed (disk full, permissions): str() is one line for the user."""
+
+
+@dataclass
+class StreamHealth:
+    """What the episode keeps about a stream's timing; also what the live view shows."""
+
+    rows: int = 0
+    first_t: Optional[float] = None  # s, sender clock
+    last_t: Optional[float] = None
+    first_recv: Optional[float] = None  # s, recorder clock
+    last_recv: Optional[float] = None
+    gaps: int = 0  # sequence numbers skipped on the bus (messages the recorder never saw)
+    gap_events: int = 0  # how many times a gap occurred
+    stalls: int = 0  # times the stream went silent longer than record.stall_timeout
+    longest_silence: float = 0.0  # s between two arrivals
+    shape_changes: int = 0  # rows whose field shape no longer matched the stream's columns
+    ages: list = field(default_factory=list)  # recv - t of a sample of rows (s)
+
+    def rate_hz(self) -> Optional[float]:
+        if self.rows < 2 or self.first_recv is None or self.last_recv == self.first_recv:
+            return None
+        return (self.rows - 1) / (self.last_recv - self.first_recv)
+
+    def summary(self) -> dict:
+        ages = np.asarray(self.ages) * 1e3 if self.ages else None
+        rate = self.rate_hz()
+        return {
+            "rows": self.rows,
+            "rate_hz": None if rate is None else round(rate, 3),
+            "duration_s": None if self.first_recv is None else round(self.last_recv - self.first_recv, 4),
+            "gaps": self.gaps, "gap_events": self.gap_events,
+            "stalls": self.stalls, "longest_silence_s": round(self.longest_silence, 4),
+            "shape_changes": self.shape_changes,
+            "age_p50_ms": None if ages is None else round(float(np.percentile(ages, 50)), 3),
+            "age_p99_ms": None if ages is None else round(float(np.percentile(ages, 99)), 3),
+        }
+
+
+class StreamWriter:
+    AGE_SAMPLES = 4096
+
+    def __init__(self, episode: Path, stream: str, settings, fsync: bool = True):
+        self.episode = episode
+        self.stream = stream
+        self.settings = settings  # the `record` config (codec, flush interval, shard length, stall timeout)
+        self.fsync = fsync
+        self.pending: list[tuple[Message, float]] = []
+        self.columns: Optional[list[Column]] = None
+        self.group = None
+        self.arrays: dict = {}
+        self.health = StreamHealth()
+        self._last_seq: Optional[int] = None
+        self._opened = time.monotonic()
+        self.error: Optional[str] = None
+        self.flush_seconds = 0.0  # s of CPU-side wall time spent in flush (capacity figure)
+        self.bytes_in = 0  # raw bytes of the rows written (storage ratio figure)
+
+    # -- rows in
+    def add(self, msg: Message, recv: float) -> None:
+        h = self.health
+        if self._last_seq is not None and msg.seq > self._last_seq + 1:
+            h.gaps += msg.seq - self._last_seq - 1
+            h.gap_events += 1
+        self._last_seq = msg.seq
+        if h.last_recv is not None:
+            silence = recv - h.last_recv
+            h.longest_silence = max(h.longest_silence, silence)
+            if silence > float(self.settings.stall_timeout):
+                h.stalls += 1
+        if h.first_recv is None:
+            h.first_recv, h.first_t = recv, capture_time(msg)
+        h.last_recv, h.last_t = recv, capture_time(msg)
+        if len(h.ages) < self.AGE_SAMPLES or (h.rows + len(self.pending)) % 16 == 0:
+            if len(h.ages) >= self.AGE_SAMPLES:
+                h.ages.pop(0)
+            h.ages.append(recv - capture_time(msg))
+        self.pending.append((msg, recv))
+
+    def stalled(self, now: float) -> bool:
+        """Silent longer than the stall timeout (or never heard from, once that long open)."""
+        last = self.health.last_recv if self.health.last_recv is not None else self._opened
+        return now - last > float(self.settings.stall_timeout)
+
+    # -- rows out
+    def _create(self, first: Message, rows: int) -> None:
+        columns = columns_for(first)
+        elapsed = max(time.monotonic() - self._opened, float(self.settings.flush_interval))
+        rate = max(1.0, rows / elapsed)  # rows/s, from the first flush's block
+        chunk_rows = int(min(8192, max(16, 2 ** math.ceil(math.log2(max(1.0, rate * float(self.settings.flush_interval)))))))
+        images = any(c.kind in ("image", "depth") for c in columns)
+        # A flush rewrites the shard it ends in. Frames are large, so an image shard holds one
+        # flush interval of frames (each flush writes about one new shard and finishes the
+        # last); small rows share a shard over record.shard_seconds.
+        shard_rows = max(1, int(round(rate * float(self.settings.flush_interval)))) if images else \
+            max(chunk_rows, int(rate * float(self.settings.shard_seconds)))
+        self.group = layout.create_stream(
+            self.episode, self.stream, type(first).__name__, columns, chunk_rows, shard_rows,
+            self.settings.image_codec, self.settings.image_quality,
+        )
+        self.columns = columns
+        self.arrays = layout.stream_arrays(self.group)
+
+    def flush(self) -> int:
+        """Write the buffered rows; returns how many. Raises StreamWriteError on a write error."""
+        if not self.pending or self.error is not None:
+            return 0
+        started = time.perf_counter()
+        rows, self.pending = self.pending, []
+        try:
+            if self.group is None:
+                self._create(rows[0][0], len(rows))
+            block, mismatched = stack(self.columns, rows)
+            n0, n1 = self.health.rows, self.health.rows + len(rows)
+            for name, values in block.items():
+                arr = self.arrays[name]
+                arr.resize((n1, *arr.shape[1:]))
+                arr[n0:n1] = values
+                self.bytes_in += values.nbytes if values.dtype != object else sum(len(v) for v in values)
+            self.health.rows = n1
+            self.health.shape_changes += mismatched
+            self.group.attrs.update({"rows": n1})
+            if self.fsync:
+                self._fsync(n0, n1)
+        except OSError as err:
+            self.error = f"{self.stream}: {err.strerror or err} ({type(err).__name__})"
+            raise StreamWriteError(self.error) from None
+        except Exception as err:  # a row zarr cannot take: the stream stops, the episode closes and says why
+            self.error = f"{self.stream}: {type(err).__name__}: {err}"
+            raise StreamWriteError(self.error) from None
+        finally:
+            self.flush_seconds += time.perf_counter() - started
+        return len(rows)
+
+    def _fsync(self, n0: int, n1: int) -> None:
+        base = layout.stream_path(self.episode, self.stream)
+        paths = [base / "zarr.json", base]
+        for name, arr in self.arrays.items():
+            shard = arr.shards[0] if arr.shards else arr.chunks[0]
+            rest = "/".join("0" for _ in arr.shape[1:])
+            for i in range(n0 // shard, (n1 - 1) // shard + 1):
+                shard_dir = base / name / "c" / str(i)
+                paths += [shard_dir / rest if rest else shard_dir, shard_dir]
+            paths += [base / name / "zarr.json", base / name / "c"]
+        layout.fsync_paths(paths)
+
+    def finish(self) -> dict:
+        """Final flush; the stream's health goes into its group's attributes."""
+        try:
+            self.flush()
+        finally:
+            summary = self.health.summary()
+            if self.error:
+                summary["error"] = self.error
+        if self.group is not None:
+            try:
+                self.group.attrs.update({"rows": self.health.rows, "health": summary})
+            except OSError as err:
+                raise StreamWriteError(f"{self.stream}: {err.strerror or err}") from None
+        return summary

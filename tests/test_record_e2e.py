@@ -1,0 +1,93 @@
+"""`modpack record` end to end: the issue's unattended command records two episodes of the whole
+stack (arms, base, head on the simulated follower), and the dataset tools read them back."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import zarr
+
+from modpack.datasets.reader import Dataset
+
+pytestmark = pytest.mark.slow
+
+MODPACK = [sys.executable, "-m", "modpack.cli.main"]
+
+
+def _run(args, timeout=600):
+    return subprocess.run(MODPACK + args, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    root = tmp_path_factory.mktemp("datasets")
+    proc = _run(["record", "robot=arx5", "modules=[arms,base,head]", "operator=scripted", "task=cloth",
+                 "episodes=2", "duration=10", f"record.root={root}", "dashboard=false"])
+    return root, proc
+
+
+def test_two_unattended_episodes_are_committed_with_every_stream(recorded):
+    root, proc = recorded
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    ds = Dataset(root / "cloth")
+    eps = ds.episodes()
+    assert [e.name for e in eps] == ["episode_000001", "episode_000002"]
+    for ep in eps:
+        assert ep.committed and not ep.recovered and ep.outcome == "success"
+        assert 9.5 <= ep.duration_s <= 11.0
+        streams = set(ep.streams)
+        expected = {"leader/left_arm", "leader/right_arm", "cmd/left_arm", "cmd/right_arm", "cmd/neck", "cmd/base",
+                    "state/left_arm", "state/right_arm", "state/neck", "state/base", "head/target",
+                    "camera/head", "camera/head/depth", "camera/left_wrist", "camera/right_wrist"}
+        assert expected <= streams, expected - streams
+        for stream in streams:
+            data = ep.read(stream, ["t", "seq", "recv"])
+            assert len(data["t"]) > 20, stream  # every stream flows (30 Hz cameras and up, for 10 s)
+            assert np.all(np.diff(data["seq"]) > 0), stream  # in order, none twice
+            assert np.all(np.diff(data["t"]) >= 0), stream
+            assert np.all(data["recv"] >= data["t"]), stream  # received after it was captured (one clock)
+        # an RGB-D frame and its depth share the exposure stamp
+        rgb, depth = ep.read("camera/head", ["t"])["t"], ep.read("camera/head/depth", ["t"])["t"]
+        assert len(np.intersect1d(rgb, depth)) >= min(len(rgb), len(depth)) - 2
+        assert ep.read("camera/head", ["image"])["image"].shape[1:] == (480, 640, 3)
+        assert ep.read("camera/head/depth", ["depth"])["depth"].dtype == np.uint16
+
+
+def test_each_episode_keeps_how_it_was_made(recorded):
+    root, _ = recorded
+    ep = Dataset(root / "cloth").episode("1")
+    a = ep.attrs
+    assert a["task"] == "cloth" and "basket" in a["task_description"]
+    assert "robot:" in a["config"] and "episodes: 2" in a["config"]
+    assert a["versions"]["zarr"] and a["versions"]["numpy"]
+    assert a["git_commit"] is None or len(a["git_commit"]) >= 40
+    assert abs(a["wall_clock_offset"] - (a["started_wall"] - a["started_monotonic"])) < 1.0
+    assert set(a["calibrations"]) == {"arms:arx5_6dof.yaml", "base:webxr_calibration.yaml"}
+    health = ep.health("leader/left_arm")
+    assert health["rows"] == ep.rows("leader/left_arm") and health["rate_hz"] > 20
+
+
+def test_dataset_tools_read_it_back(recorded, tmp_path):
+    root, _ = recorded
+    check = _run(["data", "check", "cloth", "--root", str(root)])
+    assert check.returncode == 0 and "2 of 2 episodes ok" in check.stdout, check.stdout + check.stderr
+    info = _run(["data", "info", "cloth", "1", "--root", str(root)])
+    assert info.returncode == 0 and "camera/head/depth" in info.stdout
+    rrd = tmp_path / "ep1.rrd"
+    view = _run(["data", "view", "cloth", "1", "--save", str(rrd), "--root", str(root)])
+    assert view.returncode == 0, view.stderr
+    assert rrd.stat().st_size > 100_000
+    out = tmp_path / "replay.zarr"
+    export = _run(["data", "export", "cloth", "--format", "replay-buffer", "--out", str(out), "--root", str(root)])
+    assert export.returncode == 0, export.stderr
+    buf = zarr.open_group(str(out), mode="r")
+    ends = buf["meta/episode_ends"][:]
+    assert len(ends) == 2 and 90 <= ends[0] <= 110 and 90 <= ends[1] - ends[0] <= 110  # 10 s at the task's 10 Hz, twice
+    assert buf["data/action"].shape == (ends[-1], 26)  # arx5: base 3 + head 9 + 2 x (6 + 1)
+    assert buf["data/camera_head"].shape == (ends[-1], 480, 640, 3)
+    assert buf["data/state_left_arm_position"].shape == (ends[-1], 6)
+    again = _run(["data", "export", "cloth", "--format", "replay-buffer", "--out", str(out), "--root", str(root)])
+    assert again.returncode == 2 and "exists already" in again.stderr
