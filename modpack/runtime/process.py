@@ -1,7 +1,7 @@
 """A loop that runs at a fixed rate in its own process, and the worker that hosts it.
 
 The supervisor starts each process with `spawn` (never fork: zenoh runs threads), passes
-the composed config as YAML, and waits for its ready event. The worker opens the bus,
+the composed config as YAML, and waits for its ready message (a pipe). The worker opens the bus,
 builds the loop object, paces `step()` with `RatePacer`, publishes `ProcessStats` twice a
 second, and on SIGTERM/SIGINT (or an exception) tears down in a `finally:`.
 """
@@ -13,6 +13,7 @@ import json
 import os
 import signal
 import sys
+import threading
 import time
 import traceback
 from typing import Any, ClassVar
@@ -26,6 +27,8 @@ from modpack.runtime.pacing import RatePacer
 from modpack.runtime.realtime import Realtime
 
 STATS_PERIOD = 0.5  # s between ProcessStats messages
+READY = b"ready"  # what a worker sends the supervisor when its setup is done
+ORPHAN_GRACE = 20.0  # s an orphaned worker gets for its teardown (torque off, files closed) before it exits
 
 
 class FatalError(RuntimeError):
@@ -94,12 +97,37 @@ def name_process(name: str) -> None:
         pass
 
 
+def _watch_parent(parent: int, flag: "_StopFlag") -> None:
+    """No worker outlives its supervisor: the kernel sends SIGTERM when the supervisor dies
+    (PR_SET_PDEATHSIG), and a thread that sees the parent gone asks the loop to stop, then
+    ends the process after ORPHAN_GRACE even if the main thread is stuck (a lock the dead
+    supervisor held, a device that does not answer)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.2)
+        flag.stop = True
+        time.sleep(ORPHAN_GRACE)
+        os._exit(3)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+    if os.getppid() != parent:  # it died before the request was made
+        flag.stop = True
+
+
 def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings, options: dict,
-               ready_event, error_queue) -> None:
+               ready_conn, error_queue) -> None:
     """Entry point of a spawned process (see Supervisor)."""
     name_process(name)
     flag = _StopFlag()
     parent = os.getppid()
+    _watch_parent(parent, flag)
     signal.signal(signal.SIGTERM, flag)
     signal.signal(signal.SIGINT, flag)
     cfg = OmegaConf.create(cfg_yaml)
@@ -119,7 +147,10 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
         loop.setup()
         _check_no_torch(loop)
         pacer = RatePacer(loop.rate_hz)
-        ready_event.set()
+        try:
+            ready_conn.send_bytes(READY)
+        except OSError:  # the supervisor is gone
+            flag.stop = True
         next_stats = time.monotonic()
         while not flag.stop:
             now = pacer.wait()

@@ -20,7 +20,7 @@ from modpack.bus import Bus, BusSettings
 from modpack.bus.keys import BRIDGE_STATUS, STATS_PREFIX
 from modpack.bus.messages import BridgeStatus, ProcessStats
 from modpack.runtime.ports import free_tcp_port
-from modpack.runtime.process import run_worker
+from modpack.runtime.process import READY, run_worker
 
 POLL = 0.1  # s between health checks
 STOP_GRACE = 5.0  # s a process gets to stop after SIGTERM before it is killed
@@ -136,12 +136,15 @@ class Supervisor:
 
     def _start_all(self, cfg_yaml: str, settings: BusSettings, ready_timeout: float) -> bool:
         for spec in self.specs:
-            ready = self.ctx.Event()
+            # Readiness comes through a pipe, not an Event: an Event's lock held by a supervisor
+            # that dies (SIGKILL) would block the child's set() forever.
+            ready, ready_child = self.ctx.Pipe(duplex=False)
             proc = self.ctx.Process(
                 target=run_worker, name=f"modpack-{spec.name}",
-                args=(spec.name, spec.target, cfg_yaml, settings, spec.options, ready, self.errors),
+                args=(spec.name, spec.target, cfg_yaml, settings, spec.options, ready_child, self.errors),
             )
             proc.start()
+            ready_child.close()
             self.processes[spec.name] = proc
             self.ready[spec.name] = ready
             if not self._wait_ready(spec.name, ready_timeout):
@@ -152,8 +155,11 @@ class Supervisor:
         deadline = time.monotonic() + timeout
         proc, ready = self.processes[name], self.ready[name]
         while time.monotonic() < deadline:
-            if ready.wait(POLL):
-                return True
+            try:
+                if ready.poll(POLL) and ready.recv_bytes() == READY:
+                    return True
+            except (EOFError, OSError):  # the child closed its end: it exited before it was ready
+                time.sleep(POLL)
             if self._stop_reason:
                 return False
             if proc.exitcode is not None:
