@@ -153,8 +153,6 @@ def create_stream(episode: Path, stream: str, message: str, columns: list[Column
     """The stream's group and one empty array per column."""
     root = zarr.open_group(str(episode), mode="r+", zarr_format=3)
     group = root.require_group(stream)
-    group.attrs.update({"stream": stream, "message": message, "rows": 0,
-                        "columns": {c.name: c.kind for c in columns}})
     for col in columns:
         inner = tuple(max(1, d) for d in col.shape)  # a chunk needs a non-zero size (an arm without gripper: shape (0,))
         if col.kind in ("image", "depth"):
@@ -176,7 +174,30 @@ def create_stream(episode: Path, stream: str, message: str, columns: list[Column
             group.create_array(dtype=str, **{k: v for k, v in kwargs.items() if k not in ("shards", "compressors")})
         else:
             group.create_array(dtype=col.dtype, serializer=serializer, **kwargs)
+    # Named a stream only once every array exists: a crash in between leaves a group that
+    # stream_groups() does not list and recovery removes.
+    group.attrs.update({"stream": stream, "message": message, "rows": 0,
+                        "columns": {c.name: c.kind for c in columns}})
     return group
+
+
+def unfinished_stream_dirs(episode: Path) -> list[Path]:
+    """Folders of streams whose creation a crash interrupted (arrays, but no stream attrs)."""
+    out = []
+    for meta in episode.rglob("zarr.json"):
+        folder = meta.parent
+        if folder == episode:
+            continue
+        try:
+            doc = json.loads(meta.read_text())
+        except (OSError, ValueError):
+            continue
+        if doc.get("node_type") == "group" and "stream" not in doc.get("attributes", {}):
+            has_arrays = any((child / "zarr.json").exists() and
+                             '"array"' in (child / "zarr.json").read_text() for child in folder.iterdir() if child.is_dir())
+            if has_arrays:
+                out.append(folder)
+    return out
 
 
 def stream_groups(episode: Path) -> dict[str, zarr.Group]:

@@ -7,6 +7,7 @@ it names), removes the temporary files of an interrupted write, and writes the m
 
 from __future__ import annotations
 
+import shutil
 import time
 from pathlib import Path
 
@@ -30,6 +31,8 @@ def _remove_partials(episode: Path) -> int:
 def recover(episode: Path) -> dict:
     """Trim every stream to its flushed rows; commit the episode marked recovered."""
     partials = _remove_partials(episode)
+    for folder in layout.unfinished_stream_dirs(episode):
+        shutil.rmtree(folder)
     rows = {}
     last_recv = None
     if (episode / "zarr.json").exists():

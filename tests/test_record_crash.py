@@ -1,0 +1,147 @@
+"""The recorder's contract under SIGKILL: kill one recorder process (a writer or the main
+recorder) at a seeded random point of an episode, then check that only the killed writer's
+last flush interval is missing, every other stream ran to the end, the earlier episode is
+untouched, and that recovery (or discard) of the cut episode works.
+
+The streams come from the recorder's load generator (recording/synthetic.py) over the real
+bus, under the real supervisor, so a trial costs seconds; tests/test_record_e2e.py records the
+whole teleoperation stack."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from modpack.config import compose
+from modpack.datasets.check import check_episode
+from modpack.datasets.reader import Dataset
+from modpack.recording import layout, recovery, synthetic
+from modpack.recording.plan import recorder_specs
+from modpack.runtime.supervisor import ProcessSpec, Supervisor
+from tests.conftest import wait_for
+
+pytestmark = pytest.mark.slow
+
+TRIALS = 20
+FLUSH = 0.5  # s, record.flush_interval in these runs
+# A writer flushes once FLUSH has passed since its last flush, between two 20 ms ticks, and a
+# flush in progress when the kill lands is lost with it; on a loaded machine the tick can run late.
+SLACK = 0.5  # s
+SURVIVOR_GAP = 0.1  # s, a camera frame period (33 ms) plus delivery
+TARGETS = ("writer-state", "writer-cam0", "recorder")
+SOURCE = {"cameras": 2, "depth": 1, "joints": 2, "wrenches": 1, "width": 96, "height": 64}
+
+
+def _digest(ep) -> str:
+    h = hashlib.sha256()
+    for stream in ep.streams:
+        for name, values in sorted(ep.read(stream).items()):
+            h.update(stream.encode() + name.encode() + np.ascontiguousarray(values).tobytes())
+    return h.hexdigest()
+
+
+def _writer_of(stream: str) -> str:
+    return "writer-cam0" if stream.startswith("camera/") else "writer-state"
+
+
+def _plan(seed: int) -> tuple[str, float]:
+    rng = random.Random(seed)
+    return rng.choice(TARGETS), rng.uniform(0.05, 1.3)  # which process, s into the second (1.5 s) episode
+
+
+def _run_and_kill(seed: int, root) -> tuple[float, object, str]:
+    target, delay = _plan(seed)
+    cfg = compose(["robot=arx5", "task=cloth", f"record.root={root}", f"record.flush_interval={FLUSH}",
+                   "record.settle_time=0.2", "episodes=3", "duration=1.5", "bus.listen=[tcp/127.0.0.1:0]"])
+    specs = [ProcessSpec("source", "modpack.recording.synthetic:SyntheticStreams", SOURCE)]
+    specs += recorder_specs(cfg, synthetic.streams(SOURCE))
+    sup = Supervisor(cfg, specs)
+    ds_path = root / "cloth"
+    out: dict = {}
+
+    def kill() -> None:
+        if not wait_for(lambda: (ds_path / "episode_000002").is_dir() or sup.phase == "stopping", 120):
+            return
+        if sup.phase == "stopping":
+            return
+        out["before"] = _digest(Dataset(ds_path).episode("1"))
+        time.sleep(delay)
+        pid = sup.processes[target].pid
+        out["killed_at"] = time.monotonic()
+        os.kill(pid, signal.SIGKILL)
+
+    killer = threading.Thread(target=kill, daemon=True)
+    killer.start()
+    report = sup.run(duration=120)
+    killer.join(5)
+    assert "killed_at" in out, [f.reason for f in report.failures]
+    return out["killed_at"], report, out["before"]
+
+
+@pytest.mark.parametrize("seed", range(TRIALS))
+def test_sigkill_of_a_recorder_process_loses_at_most_one_flush(seed, tmp_path):
+    target, _ = _plan(seed)
+    killed_at, report, before = _run_and_kill(seed, tmp_path)
+    assert [(f.process, f.reason) for f in report.failures] == [(target, "killed by SIGKILL")]
+    ds_path = tmp_path / "cloth"
+    ds = Dataset(ds_path)
+    first = ds.episode("1")
+    assert first.committed and check_episode(first).ok and _digest(first) == before  # untouched
+    second = ds.episode("2")
+    assert not second.committed  # a dead writer's (or recorder's) episode waits for recovery
+    assert recovery.uncommitted(ds_path) == [second.path]
+    if seed % 2:
+        recovery.discard(second.path)
+        assert layout.episode_names(ds_path) == ["episode_000001"]
+        assert _digest(Dataset(ds_path).episode("1")) == before
+        return
+    summary = recovery.recover(second.path)
+    second = Dataset(ds_path).episode("2")
+    assert second.committed and second.recovered and check_episode(second).ok
+    losses = {}
+    for stream in [s.name for s in synthetic.streams(SOURCE)]:
+        if stream in second.streams and second.rows(stream):  # arrays appear at a writer's first flush
+            data = second.read(stream, ["seq", "recv"])
+            assert np.all(np.diff(data["seq"]) > 0), stream
+            assert summary["rows"][stream] == len(data["seq"])
+            last = float(data["recv"][-1])
+        else:
+            last = float(second.attrs["started_monotonic"])
+        losses[stream] = lost = killed_at - last  # s of arrivals before the kill the episode lacks
+        if target != "recorder" and _writer_of(stream) == target:
+            assert lost <= FLUSH + SLACK, (stream, lost)
+        else:
+            # this writer closed its streams after the kill: its last row is at most one sample
+            # period (30 Hz frames) before the kill, however soon the supervisor stopped the run
+            assert lost <= SURVIVOR_GAP, (stream, lost)
+    print(f"seed {seed}: killed {target}; s lost per stream: "
+          + ", ".join(f"{s} {v:.3f}" for s, v in sorted(losses.items())))
+
+
+def test_the_seeded_trials_kill_every_kind_of_recorder_process():
+    assert {_plan(seed)[0] for seed in range(TRIALS)} == set(TARGETS)
+    assert {seed % 2 for seed in range(TRIALS)} == {0, 1}  # recovery and discard both run
+
+
+def test_record_refuses_to_start_over_an_uncommitted_episode(tmp_path):
+    ds = tmp_path / "cloth"
+    layout.open_dataset(ds, "cloth")
+    layout.create_episode(ds, "episode_000001", {})
+    proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "record", "robot=arx5", "operator=scripted",
+                           "task=cloth", f"record.root={tmp_path}", "dashboard=false"],
+                          capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2
+    assert "episode_000001" in proc.stderr and "--recover" in proc.stderr and "Traceback" not in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "data", "check", "cloth", "--root", str(tmp_path),
+                           "--discard"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "discarded episode_000001" in proc.stdout, proc.stdout + proc.stderr
+    assert layout.episode_names(ds) == []
