@@ -3,10 +3,12 @@ stack (arms, base, head on the simulated follower), and the dataset tools read t
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import zarr
 
@@ -24,8 +26,10 @@ def _run(args, timeout=600):
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     root = tmp_path_factory.mktemp("datasets")
+    # the issue's command; comm_retries as in the other end-to-end tests: the shared test machine
+    # can starve the servo emulator's process (issue 16 tracks scheduling it properly)
     proc = _run(["record", "robot=arx5", "modules=[arms,base,head]", "operator=scripted", "task=cloth",
-                 "episodes=2", "duration=10", f"record.root={root}", "dashboard=false"])
+                 "episodes=2", "duration=10", f"record.root={root}", "dashboard=false", "modules.arms.comm_retries=10"])
     return root, proc
 
 
@@ -91,3 +95,11 @@ def test_dataset_tools_read_it_back(recorded, tmp_path):
     assert buf["data/state_left_arm_position"].shape == (ends[-1], 6)
     again = _run(["data", "export", "cloth", "--format", "replay-buffer", "--out", str(out), "--root", str(root)])
     assert again.returncode == 2 and "exists already" in again.stderr
+    lerobot = tmp_path / "lerobot"
+    export = _run(["data", "export", "cloth", "--format", "lerobot", "--out", str(lerobot), "--root", str(root)])
+    assert export.returncode == 0, export.stderr
+    info = json.loads((lerobot / "meta" / "info.json").read_text())
+    assert info["codebase_version"] == "v3.0" and info["total_episodes"] == 2
+    assert info["total_frames"] == ends[-1] and info["features"]["action"]["shape"] == [26]
+    assert pq.read_table(lerobot / "data" / "chunk-000" / "file-000.parquet").num_rows == ends[-1]
+    assert (lerobot / "videos" / "observation.images.head" / "chunk-000" / "file-000.mp4").stat().st_size > 10_000

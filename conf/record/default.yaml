@@ -14,4 +14,4 @@ stall_timeout: 0.5     # s, a silent stream is marked stalled; (0, 60]
 fsync: true            # flushed data reaches the disk before the next flush
 unattended_outcome: success   # outcome of episodes recorded with episodes=N
 settle_time: 1.0       # s, before the first unattended episode; [0, 60]
-close_timeout: 10.0    # s a closing writer may stay silent before the recorder gives up on it; (0, 600]
+close_timeout: 10.0    # s a closing writer may go without progress before the recorder gives up on it; (0, 600]

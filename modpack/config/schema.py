@@ -204,7 +204,7 @@ class RecordConfig:
     fsync: bool = True  # fsync each flushed shard and its metadata, so a power cut loses at most one flush interval
     unattended_outcome: str = "success"  # outcome given to episodes recorded with `episodes=N` (no operator): success, failure
     settle_time: float = 1.0  # s, unattended runs wait this long after start-up before the first episode; [0, 60]
-    close_timeout: float = 10.0  # s a writer may stay silent while it closes an episode before the recorder gives up on it (one still reporting is waited for); (0, 600]
+    close_timeout: float = 10.0  # s a writer may go without progress (rows written) while it closes an episode before the recorder gives up on it; one still writing is waited for; (0, 600]
 
 
 # --------------------------------------------------------------------------- operator

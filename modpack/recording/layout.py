@@ -88,6 +88,26 @@ def create_episode(dataset: Path, name: str, attrs: dict) -> Path:
     return path
 
 
+RESERVE_FILE = ".reserve"
+RESERVE_BYTES = 1 << 20  # held on disk while an episode records, freed to write its metadata and marker
+
+
+def reserve_space(episode: Path) -> None:
+    """Set aside room for the episode's closing metadata, so a disk that fills up during the
+    episode still takes its commit marker."""
+    fd = os.open(episode / RESERVE_FILE, os.O_WRONLY | os.O_CREAT, 0o644)
+    try:
+        os.posix_fallocate(fd, 0, RESERVE_BYTES)
+    except OSError:
+        pass  # a disk already too full for it: the floor check (record.min_free_gb) comes first
+    finally:
+        os.close(fd)
+
+
+def release_space(episode: Path) -> None:
+    (episode / RESERVE_FILE).unlink(missing_ok=True)
+
+
 def episode_attrs(path: Path) -> dict:
     try:
         return dict(json.loads((path / "zarr.json").read_text()).get("attributes", {}))
@@ -211,7 +231,7 @@ def stream_groups(episode: Path) -> dict[str, zarr.Group]:
             walk(child)
 
     with warnings.catch_warnings():  # zarr notes the commit marker as a file that is no zarr node
-        warnings.filterwarnings("ignore", message=f"Object at {COMMIT_FILE} is not recognized")
+        warnings.filterwarnings("ignore", message=r"Object at (commit\.json|\.reserve) is not recognized")
         walk(zarr.open_group(str(episode), mode="r", zarr_format=3))
     return dict(sorted(found.items()))
 

@@ -47,7 +47,8 @@ class Recorder(LoopProcess):
         self.max_episode_s = float(cfg.task.max_episode_s)
         self.controls: deque = deque()
         self.writer_reports: dict[str, dict] = {}
-        self.writer_heard: dict[str, float] = {}  # monotonic time of each writer's last report
+        self.writer_heard: dict[str, float] = {}  # monotonic time each writer last reported progress
+        self.writer_progress: dict[str, tuple] = {}
         self.writer_alive: dict[str, bool] = {}
         self.state = "idle"  # idle | recording | closing | done
         self.episode: Optional[str] = None
@@ -60,6 +61,7 @@ class Recorder(LoopProcess):
         self.message = ""  # the last thing the operator must know (disk low, write error)
         self.disk_free = float("inf")
         self._quit = False
+        self.done_reason = ""  # why the recorder is done: episodes recorded, quit, write error, disk space low
         self._close_deadline = 0.0
         self._next_status = 0.0
         self._next_send = 0.0
@@ -93,7 +95,12 @@ class Recorder(LoopProcess):
             return
         if name in self.writer_names:
             self.writer_reports[name] = report
-            self.writer_heard[name] = time.monotonic()
+            streams = report.get("streams") or {}
+            progress = (report.get("state"), report.get("episode"), tuple(report.get("closed") or ()),
+                        sum(int(v.get("written") or 0) for v in streams.values() if isinstance(v, dict)))
+            if progress != self.writer_progress.get(name):  # heard: it is getting on with the work
+                self.writer_progress[name] = progress
+                self.writer_heard[name] = time.monotonic()
 
     def _on_alive(self, name: str, alive: bool) -> None:
         if name in self.writer_names:
@@ -107,7 +114,8 @@ class Recorder(LoopProcess):
             if now >= self._next_disk:
                 self._check_disk(now)
             if self._writer_errors():
-                self.message = "write error: " + "; ".join(self._writer_errors())
+                self.message = "write error: " + "; ".join(self._writer_errors()) + "; no new episode starts"
+                self._quit, self.done_reason = True, "write error"
                 self._stop(now, self.outcome, "write error")
             elif self.unattended and now - self.started >= self.episode_length:
                 self._stop(now, str(self.rcfg.unattended_outcome), "duration reached")
@@ -121,6 +129,7 @@ class Recorder(LoopProcess):
         if self.state == "idle":
             if self._quit or (self.unattended and len(self.done) >= self.unattended):
                 self.state = "done"
+                self.done_reason = self.done_reason or ("quit" if self._quit else "episodes recorded")
             elif self.unattended and now >= self._ready_at and self._writers_ready():
                 self._start(now)
         if now >= self._next_status:
@@ -140,6 +149,7 @@ class Recorder(LoopProcess):
             self._stop(now, "discard", "operator")
         elif cmd == "quit":
             self._quit = True
+            self.done_reason = "quit"
             if self.state == "recording":
                 self._stop(now, None, "quit")
 
@@ -151,8 +161,7 @@ class Recorder(LoopProcess):
         self.disk_free = free_gb(self.dataset)
         if self.disk_free < float(self.rcfg.min_free_gb):
             self.message = f"disk low: {self.disk_free:.1f} GB free (record.min_free_gb={self.rcfg.min_free_gb}); not starting"
-            if self.unattended:
-                self._quit = True
+            self._quit, self.done_reason = True, "disk space low"
             return
         self.episode = layout.next_episode_name(self.dataset)
         try:
@@ -160,8 +169,9 @@ class Recorder(LoopProcess):
                                               episode_metadata(self.cfg, self.stream_names, self.writer_names))
         except (OSError, layout.LayoutError) as err:
             self.message = f"cannot create {self.episode}: {err}"
-            self._quit = True
+            self._quit, self.done_reason = True, "write error"
             return
+        layout.reserve_space(self.path)
         self.started = time.monotonic()
         self.state, self.outcome, self.stop_reason, self.message = "recording", None, "", ""
         self._next_send = 0.0
@@ -188,8 +198,9 @@ class Recorder(LoopProcess):
                    for n in self.writer_names)
 
     def _writers_silent(self, now: float) -> bool:
-        """Every writer that has not closed the episode has been silent for record.close_timeout
-        (a writer that still reports is still writing: a loaded machine gets it done later)."""
+        """Every writer that has not closed the episode has made no progress (rows written, state)
+        for record.close_timeout: one that still writes is waited for (a loaded machine gets it
+        done later)."""
         waiting = [n for n in self.writer_names
                    if self.episode not in self.writer_reports.get(n, {}).get("closed", []) and self.writer_alive.get(n, True)]
         timeout = float(self.rcfg.close_timeout)
@@ -204,7 +215,7 @@ class Recorder(LoopProcess):
         if self.disk_free < float(self.rcfg.min_free_gb):
             self.message = (f"disk low: {self.disk_free:.2f} GB free (record.min_free_gb={self.rcfg.min_free_gb}): "
                             f"{self.episode} closed; no new episode starts")
-            self._quit = bool(self.unattended)
+            self._quit, self.done_reason = True, "disk space low"
             self._stop(now, self.outcome, "disk space low")
 
     def _finalize(self) -> None:
@@ -224,6 +235,7 @@ class Recorder(LoopProcess):
                  "missing_writers": missing}
         committed = False
         try:
+            layout.release_space(self.path)  # room for the metadata and the marker, even on a full disk
             layout.update_episode_attrs(self.path, attrs)
             if not missing:
                 layout.write_commit(self.path, {"episode": self.episode, "outcome": self.outcome,
@@ -251,7 +263,7 @@ class Recorder(LoopProcess):
                   "done": self.done, "disk_free_gb": round(self.disk_free, 2), "message": self.message,
                   "writers": {n: {"state": self.writer_reports.get(n, {}).get("state", "starting"),
                                   "alive": self.writer_alive.get(n, True)} for n in self.writer_names},
-                  "streams": streams, "unattended": self.unattended}
+                  "streams": streams, "unattended": self.unattended, "done_reason": self.done_reason}
         self.status_pub.put(RecorderStatus(report=json.dumps(report)))
 
     def status(self) -> str:

@@ -30,6 +30,7 @@ def _remove_partials(episode: Path) -> int:
 
 def recover(episode: Path) -> dict:
     """Trim every stream to its flushed rows; commit the episode marked recovered."""
+    layout.release_space(episode)
     partials = _remove_partials(episode)
     for folder in layout.unfinished_stream_dirs(episode):
         shutil.rmtree(folder)

@@ -43,8 +43,7 @@ class Writer(LoopProcess):
         self.closed: list[str] = []  # episodes this writer closed (the recorder waits for its own)
         self.last_health: dict = {}
         self._last_flush = 0.0
-        self._next_status = 0.0
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
 
     # ------------------------------------------------------------------ setup
     def setup(self) -> None:
@@ -52,6 +51,15 @@ class Writer(LoopProcess):
             self.bus.subscribe(stream, cls, self._receiver(stream))
         self.bus.subscribe(EPISODE_STREAM, EpisodeEvent, self.events.append)
         self.status_pub = self.bus.publisher(f"{WRITER_PREFIX}/{self.name}", WriterStatus)
+        # Reports also come from a thread of their own, so a long flush on a loaded machine
+        # does not look like silence: the recorder waits for a writer that makes progress.
+        self._stop_reports = threading.Event()
+        self._reporter = threading.Thread(target=self._report_loop, name="writer-status", daemon=True)
+        self._reporter.start()
+
+    def _report_loop(self) -> None:
+        while not self._stop_reports.wait(STATUS_PERIOD):
+            self._publish_status()
 
     def _receiver(self, stream: str):
         box = self.inbox[stream]
@@ -71,9 +79,6 @@ class Writer(LoopProcess):
             self._last_flush = now
         if self.state == "closing" and now >= self.until + CLOSE_GRACE:
             self._close()
-        if now >= self._next_status:
-            self._publish_status()
-            self._next_status = now + STATUS_PERIOD
 
     def _handle(self, ev: EpisodeEvent, now: float) -> None:
         if ev.action == "open":
@@ -154,12 +159,13 @@ class Writer(LoopProcess):
         return out
 
     def _publish_status(self) -> None:
-        now = time.monotonic()
-        report = {"writer": self.name, "episode": self.episode, "state": self.state, "error": self.error,
-                  "closed": list(self.closed), "streams": self._stream_report(now)}
-        if self.state == "closed":
-            report["health"] = self.last_health
-        self.status_pub.put(WriterStatus(report=json.dumps(report)))
+        with self._lock:  # the loop and the report thread both publish
+            now = time.monotonic()
+            report = {"writer": self.name, "episode": self.episode, "state": self.state, "error": self.error,
+                      "closed": list(self.closed), "streams": self._stream_report(now)}
+            if self.state == "closed":
+                report["health"] = self.last_health
+            self.status_pub.put(WriterStatus(report=json.dumps(report)))
 
     def status(self) -> str:
         if self.state == "idle":
@@ -169,6 +175,8 @@ class Writer(LoopProcess):
 
     def teardown(self) -> None:
         """Stopped mid-episode (Ctrl-C, another process failed): everything received is written."""
+        if hasattr(self, "_stop_reports"):
+            self._stop_reports.set()
         if self.episode is not None:
             if self.state in ("open", "closing"):
                 self._drain(time.monotonic())

@@ -45,7 +45,7 @@ class RecorderLink:
                 command, outcome = KEYS[key]
                 self._pub.put(RecordControl(command=command, outcome=outcome))
         if self.report and self.report.get("state") == "done":
-            sup.request_stop("episodes recorded" if self.report.get("unattended") else "quit")
+            sup.request_stop(self.report.get("done_reason") or "recorder done")
 
     def _on_status(self, msg: RecorderStatus) -> None:
         try:
@@ -117,5 +117,5 @@ def register(app: typer.Typer) -> None:
         console.print(episodes_table(done) if done else "no episode was recorded")
         if link.report and link.report.get("message"):
             console.print(f"[yellow]{link.report['message']}[/]")
-        if not report.ok:
+        if not report.ok or any(e.get("errors") or not e.get("committed") for e in done):
             raise typer.Exit(EXIT_FAILED)
