@@ -136,10 +136,9 @@ class StreamWriter:
                 self._create(rows[0][0], len(rows))
             block, mismatched = stack(self.columns, rows)
             n0, n1 = self.health.rows, self.health.rows + len(rows)
+            self._reserve_rows(n1)
             for name, values in block.items():
-                arr = self.arrays[name]
-                arr.resize((n1, *arr.shape[1:]))
-                arr[n0:n1] = values
+                self.arrays[name][n0:n1] = values
                 self.bytes_in += values.nbytes if values.dtype != object else sum(len(v) for v in values)
             self.health.rows = n1
             self.health.shape_changes += mismatched
@@ -155,6 +154,18 @@ class StreamWriter:
         finally:
             self.flush_seconds += time.perf_counter() - started
         return len(rows)
+
+    def _reserve_rows(self, n: int) -> None:
+        """Grow the arrays a shard ahead of the rows, not at every flush: a resize rewrites each
+        array's metadata (a few ms apiece). Rows past `rows` are not data; finish() and the
+        recovery trim them."""
+        arr = next(iter(self.arrays.values()))
+        if arr.shape[0] >= n:
+            return
+        step = arr.shards[0] if arr.shards else arr.chunks[0]
+        capacity = (n // step + 1) * step
+        for a in self.arrays.values():
+            a.resize((capacity, *a.shape[1:]))
 
     def _fsync(self, n0: int, n1: int) -> None:
         base = layout.stream_path(self.episode, self.stream)
@@ -174,10 +185,14 @@ class StreamWriter:
             self.flush()
         finally:
             summary = self.health.summary()
+            summary["flush_s"] = round(self.flush_seconds, 4)  # wall time spent writing this stream
             if self.error:
                 summary["error"] = self.error
         if self.group is not None:
             try:
+                for a in self.arrays.values():  # the capacity ahead goes: arrays hold exactly the rows
+                    if a.shape[0] != self.health.rows:
+                        a.resize((self.health.rows, *a.shape[1:]))
                 self.group.attrs.update({"rows": self.health.rows, "health": summary})
             except OSError as err:
                 raise StreamWriteError(f"{self.stream}: {err.strerror or err}") from None

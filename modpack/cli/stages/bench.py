@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import typer
 from rich.progress import Progress
 from rich.table import Table
@@ -178,5 +179,82 @@ def register(app: typer.Typer) -> None:
             for key, value in figures.items():
                 table.add_row(key, ", ".join(value) if isinstance(value, list) else str(value))
             console.print(table)
+
+    @bench_app.command("record")
+    def record(
+        seconds: float = typer.Option(60.0, min=5.0, max=3600, help="Seconds of recording (one episode)."),
+        keep: bool = typer.Option(False, "--keep", help="Keep the recorded dataset (its folder is printed)."),
+    ) -> None:
+        """The recorder: four 240x320 RGB cameras and a depth camera at 30 Hz, two 500 Hz joint
+        streams and two 100 Hz wrench streams, beside the arms loop.
+
+        Samples missed, the writers' capacity as a multiple of real time, CPU per writer and
+        stream type, storage against raw, the arms loop's period-error p99 with the recorder
+        off and on (same run), and the image codecs compared on the same frames."""
+        import shutil
+        import tempfile
+        from pathlib import Path
+
+        from modpack.recording.bench import codec_table, record_load
+        from modpack.leader.bench import bus_loop
+
+        root = Path(tempfile.mkdtemp(prefix="modpack-bench-record-"))
+        try:
+            with console.status(f"the arms loop alone for {seconds - 2:g} s"):
+                off = bus_loop("arx5_6dof", 500.0, max(1.0, seconds - 2.0), busy=False, arms=2)
+            with console.status(f"recording the load for {seconds:g} s beside the arms loop"):
+                r = record_load(seconds, root)
+            with console.status("comparing the image codecs"):
+                codecs = codec_table()
+        except RuntimeError as err:
+            raise fail(f"bench record: {err}", code=1) from None
+        finally:
+            if not keep:
+                shutil.rmtree(root, ignore_errors=True)
+        duration = r["duration_s"]
+        kinds = {"rgb": lambda n: n.startswith("camera/") and not n.endswith("/depth"),
+                 "depth": lambda n: n.endswith("/depth"), "joints": lambda n: n.startswith("state/") and "wrench" not in n,
+                 "wrench": lambda n: n.endswith("/wrench")}
+        table = Table(title=f"modpack bench record ({duration:.1f} s episode)", title_justify="left")
+        for col in ("streams", "n", "rows", "missed", "rate Hz each", "raw MB", "on disk MB", "disk/raw", "writing s",
+                    "capacity x real time"):
+            table.add_column(col, justify="left" if col == "streams" else "right")
+        for kind, match in kinds.items():
+            rows = [v for n, v in r["streams"].items() if match(n)]
+            if not rows:
+                continue
+            raw, disk = sum(v["raw_bytes"] for v in rows), sum(v["disk_bytes"] for v in rows)
+            flush = sum(v["flush_s"] or 0.0 for v in rows)
+            table.add_row(kind, str(len(rows)), str(sum(v["rows"] for v in rows)), str(sum(v["gaps"] for v in rows)),
+                          f"{np.mean([v['rate_hz'] or 0 for v in rows]):.1f}", f"{raw / 1e6:.1f}", f"{disk / 1e6:.2f}",
+                          f"{disk / raw:.3f}", f"{flush:.2f}", f"{duration / flush:.1f}" if flush else "-")
+        console.print(table)
+        writers = Table(title="writer processes", title_justify="left")
+        for col in ("process", "streams", "CPU %", "writing s", "capacity x real time"):
+            writers.add_column(col, justify="left" if col in ("process", "streams") else "right")
+        for name, (wall, cpu) in sorted(r["cpu"].items()):
+            own = [n for n, v in r["streams"].items() if v["writer"] == name]
+            flush = sum(r["streams"][n]["flush_s"] or 0.0 for n in own)
+            writers.add_row(name, str(len(own)) if own else "-", f"{100 * cpu / wall:.0f}",
+                            f"{flush:.2f}" if own else "-", f"{duration / flush:.1f}" if flush else "-")
+        console.print(writers)
+        on = r["arms_loop"]
+        if "error" in on:
+            console.print(f"[red]arms loop beside the recorder: {on['error']}[/]")
+        else:
+            console.print(f"arms loop (arx5_6dof x 2, 500 Hz) period-error p99: {off['period_err_p99_ms']:.3f} ms alone, "
+                          f"{on['p99_ms']:.3f} ms beside the recorder = {on['p99_ms'] / off['period_err_p99_ms']:.2f}x "
+                          f"({off['ticks_per_s']:.0f} and {on['ticks_per_s']:.0f} ticks/s)", highlight=False)
+        codec = Table(title="image codecs (synthetic 240x320 frames)", title_justify="left")
+        for col in ("codec", "quality", "size/raw", "encode ms", "decode ms", "PSNR dB"):
+            codec.add_column(col, justify="left" if col == "codec" else "right")
+        for c in codecs:
+            codec.add_row(c["codec"], str(c["quality"] or "-"), f"{c['ratio']:.3f}", f"{c['encode_ms']:.2f}",
+                          f"{c['decode_ms']:.2f}", "lossless" if c["psnr_db"] == float("inf") else f"{c['psnr_db']:.1f}")
+        console.print(codec)
+        console.print("missed: sequence numbers the recorder never saw on the bus; writing s: wall time the writers "
+                      "spent writing those streams; capacity: episode length / writing time", highlight=False)
+        if keep:
+            console.print(f"dataset kept in {root}")
 
     app.add_typer(bench_app, name="bench")

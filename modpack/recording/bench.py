@@ -1,0 +1,144 @@
+"""`modpack bench record`: the recorder under the issue's load, beside the arms loop.
+
+Load (recording/synthetic.py): four 240x320 RGB cameras and one depth camera at 30 Hz, two
+7-DoF joint streams at 500 Hz and two wrench streams at 100 Hz, recorded for `seconds` by the
+real recorder processes over the real bus. Beside it, the arms loop (two emulated leader arms
+at 500 Hz, `leader.bench.bus_loop`) runs in its own process, once with the recorder and once
+without, in the same run. Figures: samples the recorder missed, its capacity (how much faster
+than real time its writers write), CPU per writer and stream type, storage against raw, and the
+arms loop's period-error p99 with the recorder on and off. `codec_table` compares the image
+codecs on the same frames (size, encode and decode time, PSNR).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+LOAD = {"cameras": 4, "depth": 1, "joints": 2, "wrenches": 2, "width": 320, "height": 240,
+        "camera_hz": 30.0, "joint_hz": 500.0, "wrench_hz": 100.0}
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_seconds(pid: int) -> float:
+    """utime + stime of a process (s), from /proc."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def _arms_loop(seconds: float, out) -> None:
+    from modpack.leader.bench import bus_loop
+
+    try:
+        r = bus_loop("arx5_6dof", 500.0, seconds, busy=False, arms=2)
+        out.put({"p99_ms": r["period_err_p99_ms"], "p50_ms": r["period_err_p50_ms"], "ticks_per_s": r["ticks_per_s"]})
+    except Exception as err:  # reported as a figure that is missing, with the reason
+        out.put({"error": f"{type(err).__name__}: {err}"})
+
+
+def arms_loop_beside(seconds: float):
+    """Start the arms loop in its own process; returns (process, queue) to collect its figures."""
+    ctx = mp.get_context("spawn")
+    out = ctx.Queue()
+    proc = ctx.Process(target=_arms_loop, args=(seconds, out), name="bench-arms-loop")
+    proc.start()
+    return proc, out
+
+
+def record_load(seconds: float, root: Path, arms_loop: bool = True, image_codec: str = "jpeg",
+                quality: int = 95) -> dict:
+    """Record the load for `seconds` (one episode) and measure it."""
+    from modpack.config import compose
+    from modpack.datasets.reader import Dataset
+    from modpack.recording import layout, synthetic
+    from modpack.recording.plan import recorder_specs, writer_assignment
+    from modpack.runtime.supervisor import ProcessSpec, Supervisor
+
+    cfg = compose(["robot=arx5", "task=cloth", f"record.root={root}", "record.settle_time=0.5", "episodes=1",
+                   f"duration={seconds}", f"record.image_codec={image_codec}", f"record.image_quality={quality}",
+                   "bus.listen=[tcp/127.0.0.1:0]", "dashboard=false"])
+    streams = synthetic.streams(LOAD)
+    specs = [ProcessSpec("source", "modpack.recording.synthetic:SyntheticStreams", LOAD)] + recorder_specs(cfg, streams)
+    cpu: dict[str, tuple[float, float]] = {}
+    loop = {}
+    state = {"loop": None, "done": False}
+
+    def on_tick(sup) -> None:
+        dataset = root / "cloth"
+        recording = (dataset / "episode_000001").is_dir()
+        for name, proc in sup.processes.items():
+            if recording and name not in cpu and proc.pid:
+                cpu[name] = (time.monotonic(), _cpu_seconds(proc.pid))
+        if recording and arms_loop and state["loop"] is None:
+            state["loop"] = arms_loop_beside(max(1.0, seconds - 2.0))
+        if recording and layout.is_committed(dataset / "episode_000001") and not state["done"]:
+            state["done"] = True
+            for name, proc in sup.processes.items():
+                if name in cpu:
+                    t0, c0 = cpu[name]
+                    cpu[name] = (time.monotonic() - t0, _cpu_seconds(proc.pid) - c0)
+            sup.request_stop("episode recorded")
+
+    report = Supervisor(cfg, specs, on_tick=on_tick).run(duration=seconds + 120)
+    if state["loop"] is not None:
+        proc, out = state["loop"]
+        proc.join(seconds + 60)
+        loop = out.get(timeout=5) if not out.empty() else {"error": "no figures"}
+    if not report.ok:
+        raise RuntimeError("; ".join(f"{f.process}: {f.reason}" for f in report.failures))
+    ep = Dataset(root / "cloth").episode("1")
+    writer_of = {spec.name: w for w, specs in writer_assignment(streams, cfg.record.camera_writers).items() for spec in specs}
+    per_stream = {}
+    for s in streams:
+        h = ep.health(s.name)
+        size = layout.disk_bytes(layout.stream_path(ep.path, s.name))
+        if not s.name.endswith("/depth") and s.image:
+            size -= layout.disk_bytes(layout.stream_path(ep.path, s.name + "/depth"))  # its depth sits inside
+        columns = ep.columns(s.name)
+        raw = sum(ep.array(s.name, c).nbytes for c in columns if columns[c] != "text")
+        per_stream[s.name] = {"rows": ep.rows(s.name), "gaps": h.get("gaps", 0), "rate_hz": h.get("rate_hz"),
+                              "disk_bytes": size, "raw_bytes": raw, "flush_s": h.get("flush_s"),
+                              "writer": writer_of[s.name]}
+    return {"duration_s": ep.duration_s, "streams": per_stream, "cpu": cpu, "arms_loop": loop}
+
+
+def codec_table(width: int = 320, height: int = 240, frames: int = 30) -> list[dict]:
+    """Each image codec on the synthetic camera's frames: size against raw, encode and decode
+    ms per frame, PSNR (dB)."""
+    from modpack.recording.image_codecs import CODECS
+    from modpack.sim.camera import SyntheticCamera
+
+    cam = SyntheticCamera(width, height)
+    images = [cam.render(0.02 * i, 0.01 * i) for i in range(frames)]
+    rows = []
+    for name, quality in (("jpeg", 90), ("jpeg", 95), ("jpegxl", 90), ("jpegxl", 95), ("png", 100)):
+        codec = CODECS[name](quality=quality)
+        t0 = time.perf_counter()
+        encoded = [codec._encode(im) for im in images]
+        t1 = time.perf_counter()
+        decoded = [codec._decode(b) for b in encoded]
+        t2 = time.perf_counter()
+        err = np.mean([np.mean((d.astype(float) - im) ** 2) for d, im in zip(decoded, images)])
+        rows.append({"codec": name, "quality": quality if name != "png" else None,
+                     "ratio": sum(len(b) for b in encoded) / sum(im.nbytes for im in images),
+                     "encode_ms": (t1 - t0) / frames * 1e3, "decode_ms": (t2 - t1) / frames * 1e3,
+                     "psnr_db": float("inf") if err == 0 else 10 * np.log10(255.0 ** 2 / err)})
+    return rows
+
+
+def run(seconds: float = 60.0, keep: Path | None = None) -> dict:
+    root = keep or Path(tempfile.mkdtemp(prefix="modpack-bench-record-"))
+    from modpack.leader.bench import bus_loop
+
+    off = bus_loop("arx5_6dof", 500.0, max(1.0, seconds - 2.0), busy=False, arms=2)
+    on = record_load(seconds, root)
+    return {"root": str(root), "off": {"p99_ms": off["period_err_p99_ms"], "ticks_per_s": off["ticks_per_s"]},
+            **on, "codecs": codec_table()}
