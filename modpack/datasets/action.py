@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from modpack.bus import keys
+from modpack.datasets import sync
 from modpack.datasets.reader import DatasetError, Episode
 
 HEAD_TARGET = "head/target"
@@ -47,11 +48,11 @@ def segment_sources(action_cfg, streams: list[str]) -> list[SegmentSource]:
 
 
 def segment_values(ep: Episode, source: SegmentSource) -> tuple[np.ndarray, np.ndarray]:
-    """(recv times, values N x dim) of one segment."""
-    data = ep.read(source.stream, ["recv", *source.columns])
+    """(times on the common clock, values N x dim) of one segment."""
+    data = ep.read(source.stream, ["t", "recv", *source.columns])
     parts = [np.asarray(data[c], float).reshape(len(data["recv"]), -1) for c in source.columns]
     values = np.concatenate(parts, axis=1)
     if values.shape[1] != source.dim:
         raise DatasetError(f"{ep.name}: action segment '{source.name}' has {values.shape[1]} values in "
                            f"{source.stream}, robot.action says {source.dim}")
-    return np.asarray(data["recv"], float), values
+    return sync.stream_times(data["t"], data["recv"]), values

@@ -35,11 +35,10 @@ def _key(stream: str, column: str, kind: str) -> str:
 def episode_table(ep: Episode, rate_hz: float, with_action: bool = True) -> dict[str, np.ndarray]:
     """Every column of an episode resampled onto one grid at `rate_hz`."""
     starts, stops = [], []
-    for stream in ep.streams:
-        if ep.rows(stream):
-            recv = ep.array(stream, "recv")
-            starts.append(float(recv[0]))
-            stops.append(float(recv[ep.rows(stream) - 1]))
+    times = {s: sync.read_times(ep, s) for s in ep.streams if ep.rows(s)}
+    for t in times.values():
+        starts.append(float(t[0]))
+        stops.append(float(t[-1]))
     if not starts:
         raise DatasetError(f"{ep.name} holds no rows")
     ticks = sync.grid(max(starts), min(stops), rate_hz)
@@ -50,8 +49,7 @@ def episode_table(ep: Episode, rate_hz: float, with_action: bool = True) -> dict
         n = ep.rows(stream)
         if not n:
             continue
-        recv = ep.array(stream, "recv")[:n]
-        idx = sync.hold_indices(recv, ticks)
+        idx = sync.hold_indices(times[stream], ticks)
         for column, kind in ep.columns(stream).items():
             if kind in ("clock", "text"):
                 continue

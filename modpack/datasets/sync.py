@@ -1,8 +1,11 @@
 """Streams onto one clock: for each tick of a common grid, the latest sample at or before it.
 
-Every stream keeps its native rate on disk; a policy sees them together. Sampling holds the
-last value (zero-order hold) by each row's `recv` time (the recorder's clock, one for all
-streams). Ticks before a stream's first sample take its first sample.
+Every stream keeps its native rate on disk; a policy sees them together. A row's time on the
+common clock is its capture stamp `t` (the sender's clock: exact spacing) moved onto the
+recorder's clock by the stream's median `recv - t` (the typical delivery delay; the median
+ignores rows a busy writer received late, and it also bridges a robot computer whose
+monotonic clock is another machine's). Sampling holds the last value (zero-order hold);
+ticks before a stream's first sample take its first sample.
 """
 
 from __future__ import annotations
@@ -20,3 +23,17 @@ def hold_indices(times: np.ndarray, ticks: np.ndarray) -> np.ndarray:
     """Row index of the latest sample at or before each tick (0 before the first)."""
     idx = np.searchsorted(times, ticks, side="right") - 1
     return np.clip(idx, 0, max(0, len(times) - 1))
+
+
+def stream_times(t: np.ndarray, recv: np.ndarray) -> np.ndarray:
+    """Capture stamps on the recorder's clock (s): t + median(recv - t)."""
+    t = np.asarray(t, float)
+    if not len(t):
+        return t
+    return t + float(np.median(np.asarray(recv, float) - t))
+
+
+def read_times(ep, stream: str) -> np.ndarray:
+    """A stream's rows on the common clock (see stream_times)."""
+    n = ep.rows(stream)
+    return stream_times(ep.array(stream, "t")[:n], ep.array(stream, "recv")[:n])

@@ -2,8 +2,8 @@
 
 Cameras (RGB, depth) as images, leader against follower joint plots per arm (leader/<arm>,
 cmd/<arm>, state/<arm>), the base path (state/base against cmd/base) and the head target.
-Everything is on the episode's own time line, `time` (s from the episode's start, the
-recorder's clock), so the viewer's scrubber moves all of them together.
+Everything is on the episode's own time line, `time` (s from the episode's start, on the
+common clock of datasets/sync.py), so the viewer's scrubber moves all of them together.
 """
 
 from __future__ import annotations
@@ -13,13 +13,14 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from modpack.datasets import sync
 from modpack.datasets.reader import Episode
 
 TIMELINE = "time"
 
 
 def _times(ep: Episode, stream: str, t0: float) -> np.ndarray:
-    return np.asarray(ep.array(stream, "recv")[: ep.rows(stream)], float) - t0
+    return sync.read_times(ep, stream) - t0
 
 
 def _plot(rr, path: str, times: np.ndarray, values: np.ndarray) -> None:
@@ -36,7 +37,7 @@ def log_episode(ep: Episode, save: Optional[Path] = None, spawn: bool = False, m
     rr.init(f"modpack/{ep.path.parent.name}/{ep.name}", spawn=spawn)
     if save is not None:
         rr.save(str(save))
-    starts = [float(ep.array(s, "recv")[0]) for s in ep.streams if ep.rows(s)]
+    starts = [float(sync.read_times(ep, s)[0]) for s in ep.streams if ep.rows(s)]
     t0 = min(starts) if starts else 0.0
     for stream in ep.streams:
         n = ep.rows(stream)
