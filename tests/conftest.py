@@ -1,5 +1,6 @@
-"""Shared fixtures: composed configs, a free loopback port for bus tests, and a probe that
-samples the streams of a running `modpack teleop`."""
+"""Shared fixtures: a temporary home for every test, composed configs, a free loopback port for
+bus tests, a wait on a condition, and a probe that samples the streams of a running
+`modpack teleop`."""
 
 from __future__ import annotations
 
@@ -12,9 +13,81 @@ import pytest
 from modpack.config import compose
 from modpack.runtime.ports import free_tcp_port
 
+# Set under the temporary home, so that nothing a test runs (in this process or in a child,
+# which inherits the environment) reads or writes the user's ~/.config, ~/.modpack, caches...
+XDG_DIRS = {"XDG_CONFIG_HOME": ".config", "XDG_DATA_HOME": ".local/share", "XDG_STATE_HOME": ".local/state",
+            "XDG_CACHE_HOME": ".cache"}
+
+
+def _point_home_at(mp: pytest.MonkeyPatch, home) -> None:
+    mp.setenv("HOME", str(home))
+    for var, sub in XDG_DIRS.items():
+        mp.setenv(var, str(home / sub))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def session_home(tmp_path_factory):
+    """A temporary home for the session's and modules' fixtures (set up before any test's)."""
+    with pytest.MonkeyPatch.context() as mp:
+        home = tmp_path_factory.mktemp("session-home")
+        _point_home_at(mp, home)
+        yield home
+
+
+@pytest.fixture(autouse=True)
+def hermetic_home(tmp_path_factory, monkeypatch):
+    """Every test gets its own empty HOME and XDG folders (not inside its tmp_path, which tests
+    list)."""
+    home = tmp_path_factory.mktemp("home")
+    _point_home_at(monkeypatch, home)
+    return home
+
 
 def free_port() -> int:
     return free_tcp_port()
+
+
+def wait_for(predicate, timeout: float = 60.0, interval: float = 0.05) -> bool:
+    """Poll `predicate` until it is true (returns True) or `timeout` s have passed (False): a
+    wait on the condition itself, with a deadline generous enough for a loaded machine."""
+    deadline = time.monotonic() + timeout
+    while True:
+        if predicate():
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(interval)
+
+
+def tcp_listening(port: int) -> bool:
+    """Whether a socket on this machine listens on TCP `port` (Linux's /proc/net/tcp and tcp6;
+    looking there, unlike a test connection, disturbs nothing)."""
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            with open(table) as f:
+                rows = f.read().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            local, state = row.split()[1], row.split()[3]
+            if state == "0A" and int(local.rsplit(":", 1)[1], 16) == port:  # 0A: LISTEN
+                return True
+    return False
+
+
+def wait_for_stream(robot: str, port: int, stream: str, msg_type, timeout: float = 90.0) -> bool:
+    """Whether a message on `stream` arrives, within `timeout` s, from the bus whose process
+    listens on 127.0.0.1:<port> (a probe session, closed again). A process publishing is one
+    that is up and running, so this replaces a fixed sleep before talking to it."""
+    from modpack.bus import Bus, BusSettings
+
+    deadline = time.monotonic() + timeout
+    if not wait_for(lambda: tcp_listening(port), timeout):
+        return False
+    settings = BusSettings(robot=robot, listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
+    with Bus(settings, "probe") as bus:
+        sub = bus.subscribe(stream, msg_type)
+        return wait_for(lambda: sub.latest is not None, max(deadline - time.monotonic(), 0.0))
 
 
 @pytest.fixture
@@ -39,7 +112,9 @@ def sample_teleop(robot: str, port: int, args: list[str], streams: dict, timeout
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     samples = {name: [] for name in streams}
     try:
-        time.sleep(2.0)
+        # the probe connects once the run listens (a session retries a refused connect, but
+        # only after a back-off of seconds)
+        wait_for(lambda: tcp_listening(port) or proc.poll() is not None, timeout)
         settings = BusSettings(robot=robot, listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
         with Bus(settings, "probe") as bus:
             subs = {name: bus.subscribe(stream, msg_type) for name, (stream, msg_type) in streams.items()}

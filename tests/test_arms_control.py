@@ -107,10 +107,11 @@ def test_push_on_the_follower_gives_a_leader_torque_opposing_it(rby):
     haptic = HapticTerm(7, gain=1.0, arm_scale=1.0, rate_limit=1e6)
     push = np.array([0.0, 0.0, -10.0, 0.0, 0.0, 0.0])
     tau = haptic.step(J, push, dt=0.002)
-    tip_velocity = J[:3] @ np.linalg.pinv(model.jacobian(q)[:3]) @ np.array([0.0, 0.0, -1.0])
     assert tau @ (np.linalg.pinv(J[:3]) @ np.array([0.0, 0.0, -1.0])) > 0  # the torque moves the tip along the push
     np.testing.assert_allclose(tau, J.T @ push)
-    assert np.linalg.norm(tip_velocity) > 0
+    # the leader's tip is pushed down too: the joints moving along the torque move the tip down
+    tip_velocity = J[:3] @ tau
+    assert tip_velocity[2] < 0, tip_velocity
 
 
 def test_haptic_rate_limit_and_arm_scale(rby):

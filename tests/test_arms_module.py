@@ -4,6 +4,7 @@ processes (bridge + arms with its own emulator + scripted hand)."""
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 import time
@@ -125,6 +126,9 @@ def test_teleop_with_emulated_leaders_moves_the_follower(port):
 @pytest.mark.slow
 def test_engage_refused_stops_the_run_with_the_joint_named(port):
     proc = _teleop(port, "modules.arms.engage_threshold=0.0001", duration=20)
-    assert proc.returncode == 1
-    assert "FAILED arms: left_arm: leader joint" in proc.stdout.replace("\n", " ") or "FAILED arms" in proc.stdout
-    assert "from the follower" in proc.stdout.replace("\n", "")
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    text = " ".join(proc.stdout.split())  # the console wraps long lines
+    assert "stopped: arms failed" in text, text
+    # the arm and its joint, with the gap and the limit
+    assert re.search(r"FAILED arms: (left|right)_arm: leader joint \d+ \(\w+\) is \d+\.\d\d rad \(\d+ deg\) "
+                     r"from the follower \(leader [+-]\d+\.\d\d, follower [+-]\d+\.\d\d; limit 0\.00 rad\)", text), text

@@ -37,7 +37,8 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
     result, text = _run(*args)
     assert result.exit_code == 2, text
     assert message in text
-    assert "Traceback" not in text and result.exception is None or isinstance(result.exception, SystemExit)
+    assert "Traceback" not in text
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception  # a clean exit
 
 
 def test_a_busy_port_is_refused_in_one_line(tmp_path):

@@ -81,8 +81,7 @@ def test_non_finite_or_misshapen_commands_never_move_the_follower(harness, data)
     before = h.bridge.gates[group].counters.rejected
     accepted = h.offer(group, position, gripper)
     f = h.tick(50)
-    if kind == "nan_gripper" and not g.gripper_range:
-        return  # a group without a gripper: the shape check rejects it instead
+    # (nan_gripper on a group without a gripper: the shape check rejects it instead)
     assert not accepted
     assert h.bridge.gates[group].counters.rejected == before + 1
     np.testing.assert_array_equal(f.q[group], home)

@@ -29,7 +29,10 @@ def _echo(port, n_frames, done):
         state_pub.put(JointState(position=msg.position * 2, velocity=msg.position, effort=msg.gripper, gripper=msg.gripper))
 
     bus.subscribe("cmd/arm", JointCommand, on_cmd)
-    time.sleep(1.0)
+    # the frames go out once the tester's subscription is known here (else the first are lost)
+    deadline = time.monotonic() + 60
+    while not frame_pub._pub.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.02)
     for i in range(n_frames):
         frame_pub.put(CameraFrame(capture_stamp=time.monotonic(), image=np.full((480, 640, 3), i, np.uint8)))
         time.sleep(0.03)
@@ -37,7 +40,7 @@ def _echo(port, n_frames, done):
     bus.close()
 
 
-def _wait(pred, timeout=10.0):
+def _wait(pred, timeout=60.0):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if pred():
@@ -57,29 +60,39 @@ def test_round_trip_frames_and_liveliness(port):
         cmd = bus.publisher("cmd/arm", JointCommand)
         child = ctx.Process(target=_echo, args=(port, 20, done))
         child.start()
-        assert _wait(lambda: alive.get("echo") is True), "child's liveliness token never appeared"
-        for i in range(50):
-            cmd.put(JointCommand(position=np.arange(6.0) + i, gripper=np.array([0.5])))
-            time.sleep(0.01)
-        assert _wait(lambda: states.stats.count >= 45)
-        last = states.latest
-        np.testing.assert_array_equal(last.position, 2 * (np.arange(6.0) + 49))
-        assert last.seq == states.stats.last_seq and last.stamp > 0
-        assert _wait(lambda: frames.stats.count >= 18)
-        assert frames.latest.image.shape == (480, 640, 3)
-        assert frames.stats.dropped == 0 and states.stats.decode_errors == 0
-        assert int(frames.latest.image[0, 0, 0]) == frames.latest.seq - 1
-        child.kill()  # no clean close: liveliness must still notice
-        child.join(5)
-        assert _wait(lambda: alive.get("echo") is False, timeout=15), "death of a peer not seen"
-        done.set()
+        try:
+            assert _wait(lambda: alive.get("echo") is True), "child's liveliness token never appeared"
+            # its token comes before its subscription: commands go out once that is known here
+            assert _wait(lambda: cmd._pub.matching_status.matching), "child's subscription never seen"
+            for i in range(50):
+                cmd.put(JointCommand(position=np.arange(6.0) + i, gripper=np.array([0.5])))
+                time.sleep(0.01)
+            assert _wait(lambda: states.latest is not None and states.latest.position[0] == 2 * 49), \
+                "the last command's echo never came"
+            assert states.stats.count >= 45
+            last = states.latest
+            np.testing.assert_array_equal(last.position, 2 * (np.arange(6.0) + 49))
+            assert last.seq == states.stats.last_seq and last.stamp > 0
+            assert _wait(lambda: frames.stats.count >= 18)
+            assert frames.latest.image.shape == (480, 640, 3)
+            assert frames.stats.dropped == 0 and states.stats.decode_errors == 0
+            assert int(frames.latest.image[0, 0, 0]) == frames.latest.seq - 1
+            child.kill()  # no clean close: liveliness must still notice
+            child.join(5)
+            assert _wait(lambda: alive.get("echo") is False, timeout=15), "death of a peer not seen"
+        finally:
+            # never done.set() after the kill: a child killed inside done.wait() leaves the
+            # event's condition counting it as a sleeper, and set() then waits for ever
+            if child.is_alive():
+                child.kill()
+                child.join(5)
 
 
 def test_sequence_gaps_and_bad_bytes_are_counted(port):
     with Bus(_settings(port, True), "a") as a, Bus(_settings(port, False), "b") as b:
         sub = a.subscribe("state/x", JointState)
-        time.sleep(0.5)
         pub = b.publisher("state/x", JointState)
+        assert _wait(lambda: pub._pub.matching_status.matching), "b never saw a's subscription"
         z = np.zeros(1)
         for i in range(5):
             pub.put(JointState(position=z, velocity=z, effort=z, gripper=z))
@@ -101,7 +114,8 @@ def test_typed_publisher_refuses_other_types(port):
 
 
 def test_stats_survive_concurrent_appends():
-    """summary() runs on the worker's thread while zenoh's thread records messages."""
+    """summary() runs on the worker's thread while zenoh's thread records messages: it never
+    raises, and what it reads is consistent, while the records go on."""
     import threading
 
     from modpack.bus.session import StreamStats
@@ -109,19 +123,30 @@ def test_stats_survive_concurrent_appends():
     stats = StreamStats()
     z = np.zeros(1)
     stop = threading.Event()
+    errors = []
 
     def writer():
         i = 0
-        while not stop.is_set():
-            i += 1
-            stats.record(JointState(position=z, velocity=z, effort=z, gripper=z, seq=i, stamp=time.monotonic()),
-                         time.monotonic())
+        try:
+            while not stop.is_set():
+                i += 1
+                stats.record(JointState(position=z, velocity=z, effort=z, gripper=z, seq=i, stamp=time.monotonic()),
+                             time.monotonic())
+        except Exception as err:  # in a thread it would only be a warning
+            errors.append(err)
 
     thread = threading.Thread(target=writer)
     thread.start()
     try:
-        for _ in range(300):
-            stats.summary(time.monotonic())
+        assert _wait(lambda: stats.count > 10)
+        start, reads = stats.count, 0
+        while (reads < 300 or stats.count < start + 1000) and thread.is_alive():  # reads overlap many records
+            summary = stats.summary(time.monotonic())
+            reads += 1
+            assert summary["count"] > 10, summary
+            assert summary["dropped"] == 0 and summary["decode_errors"] == 0, summary  # seq 1, 2, 3, ...
+            assert 0 <= summary["latency_p50_ms"] <= summary["latency_p99_ms"], summary
     finally:
         stop.set()
         thread.join()
+    assert not errors, errors

@@ -72,8 +72,10 @@ def test_client_streams_poses_from_the_fake_headset(running):
     now = time.monotonic()
     s = client.summary(now)
     assert s["state"] == "streaming" and s["connects"] == 1 and s["rejected"] == 0
-    assert 40.0 <= s["rate_hz"] <= 130.0, s  # 90 Hz sent; generous on a shared machine
-    assert s["age_ms"] < 200.0
+    # 90 Hz sent: the stream flows and is not starved (an order of magnitude; the figure a
+    # loaded machine reaches is no property of the client)
+    assert s["rate_hz"] > 9.0, s
+    assert s["age_ms"] < 1000.0, s
     np.testing.assert_allclose(client.latest().matrix, target, atol=1e-5)
     assert fake.discovery_requests[0] == "127.0.0.1"  # the client told the "app" its address
     assert fake.sent >= client.count

@@ -147,16 +147,18 @@ def test_non_finite_target_holds_without_nan(arx5, rby1m):
         assert sol.clamped and np.all(np.isfinite(sol.q)) and np.allclose(sol.q, group.home)
 
 
-def test_ik_solves_in_well_under_a_millisecond(arx5):
-    """Median of 300 tracking solves (warm-started, as in the loop) and of 100 solves of
-    unreachable targets. Generous bound: this machine is shared; `bench_ik` has the figures."""
+def test_ik_tracks_in_a_few_iterations_well_within_the_loops_tick(arx5):
+    """300 tracking solves (warm-started, as in the loop) and 100 of unreachable targets. The
+    work is counted in iterations; the time (~0.1 ms here, `modpack bench` has the figures) is
+    only checked against the 60 Hz loop's 16.7 ms tick, a bound no loaded machine comes near."""
     solver, group = arx5
     from modpack.modules.head.bench import bench_ik
 
     figures = bench_ik(tracking=300, unreachable=100)
-    assert figures["tracking_p50_ms"] < 1.0, figures
-    assert figures["unreachable_p50_ms"] < 1.0, figures
-    assert figures["tracking_reached"] == 300
+    assert figures["tracking_reached"] == 300, figures
+    assert figures["tracking_iterations_p50"] <= 3, figures  # warm-started: a step or two per tick
+    assert figures["unreachable_clamped"] == figures["unreachable_solves"], figures
+    assert figures["tracking_p50_ms"] < 16.7 and figures["unreachable_p50_ms"] < 16.7, figures
 
 
 # -- rby1m: pan-tilt ---------------------------------------------------------------------------

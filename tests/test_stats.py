@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from modpack.runtime.stats import ArrivalTimes
+from tests.conftest import wait_for
 
 
 @settings(max_examples=200, deadline=None)
@@ -62,21 +63,34 @@ def test_gaps_are_p50_and_max_in_ms():
 
 
 def test_reading_while_another_thread_adds_never_raises():
+    """Reads that overlap many adds never raise, and each sees a consistent window: events
+    1 ms apart, at most 1000 a second."""
     times = ArrivalTimes(window=64)
     stop = threading.Event()
+    errors = []
 
     def writer():
-        t = 0.0
-        while not stop.is_set():
-            t += 0.001
-            times.add(t)
+        k = 0
+        try:
+            while not stop.is_set():
+                k += 1
+                times.add(k * 0.001)
+        except Exception as err:  # in a thread it would only be a warning
+            errors.append(err)
 
     thread = threading.Thread(target=writer)
     thread.start()
     try:
-        for _ in range(2000):
-            times.rate(times.last or 0.0)
-            times.gaps_ms()
+        assert wait_for(lambda: times.count >= 3, interval=0.001)
+        start, reads = times.count, 0
+        while (reads < 2000 or times.count < start + 1000) and thread.is_alive():
+            rate = times.rate(times.last)
+            p50, biggest = times.gaps_ms()
+            reads += 1
+            assert 0 < rate <= 1000 + 1e-6, rate
+            assert p50 == pytest.approx(1.0) and biggest == pytest.approx(1.0), (p50, biggest)
     finally:
         stop.set()
         thread.join()
+    assert not errors, errors
+    assert times.count >= start + 1000  # the reads did overlap the adds

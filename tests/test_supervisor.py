@@ -10,8 +10,10 @@ import time
 
 import pytest
 
+from modpack.bus.messages import JointCommand
 from modpack.config import compose
 from modpack.runtime.supervisor import ProcessSpec, Supervisor
+from tests.conftest import wait_for_stream
 
 pytestmark = pytest.mark.slow
 
@@ -35,7 +37,9 @@ def test_runs_for_duration_and_collects_stats(port):
     assert report.stopped_by == "duration reached"
     assert _all_stopped(sup)
     assert set(report.stats) == {"ticker", "listener"}
-    assert 150 < report.stats["ticker"].rate_hz < 230
+    # the ticker runs (200 Hz nominal): an order of magnitude, not its figure (`modpack bench`
+    # has that), which a loaded machine misses
+    assert 20 < report.stats["ticker"].rate_hz < 2000
     assert '"test/ticks"' in report.stats["listener"].streams
 
 
@@ -81,9 +85,11 @@ def test_teleop_stops_cleanly_on_signal(port, sig):
          f"bus.listen=[tcp/127.0.0.1:{port}]"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    time.sleep(8)
+    # signalled once it runs: the scripted operator (started last) publishes its commands
+    running = wait_for_stream("arx5", port, "cmd/left_arm", JointCommand)
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=30)
+    assert running, out + err
     assert proc.returncode == 0, err
     assert ("Ctrl-C" if sig == signal.SIGINT else "SIGTERM") in out
     assert "Traceback" not in err

@@ -14,6 +14,7 @@ from modpack.bus import Bus, BusSettings
 from modpack.bus.messages import JointCommand, JointState
 from modpack.config import compose
 from modpack.runtime.supervisor import ProcessSpec, Supervisor
+from tests.conftest import wait_for, wait_for_stream
 
 pytestmark = pytest.mark.slow
 
@@ -45,16 +46,18 @@ def test_bad_commands_over_the_bus_never_move_the_follower(port):
         with Bus(settings, "attacker") as bus:
             state = bus.subscribe("state/left_arm", JointState)
             cmd = bus.publisher("cmd/left_arm", JointCommand)
-            deadline = time.monotonic() + 10
-            while state.latest is None and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_for(lambda: state.latest is not None)
+            wait_for(lambda: cmd._pub.matching_status.matching)  # the bridge's subscription is known here
             start = np.asarray(state.latest.position).copy()
             bad = [np.full(6, np.nan), np.array([np.inf, 0, 0, 0, 0, 0]), np.zeros(5), np.zeros(7)]
             for _ in range(50):
                 for position in bad:
                     cmd.put(JointCommand(position=position, gripper=np.array([0.01])))
                 time.sleep(0.01)
-            time.sleep(0.2)
+            # the bridge has judged all 200 (its periodic status says so), and sent a state since
+            wait_for(lambda: sup.bridge_report.get("left_arm", {}).get("rejected", 0) >= 200)
+            count = state.stats.count
+            wait_for(lambda: state.stats.count > count)
             seen["moved"] = float(np.max(np.abs(np.asarray(state.latest.position) - start)))
         sup.request_stop("probe done")
 
@@ -73,7 +76,8 @@ def test_remote_bridge_over_explicit_endpoint(port):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
-        time.sleep(4)
+        # teleop starts once the bridge runs (it publishes the follower's state)
+        assert wait_for_stream("arx5", port, "state/left_arm", JointState), "the bridge never published"
         proc = subprocess.run(
             [sys.executable, "-m", "modpack.cli.main", "teleop", "robot=arx5", "operator=scripted", "duration=3",
              "robot.bridge.remote=true", "bus.listen=[tcp/127.0.0.1:0]", f"bus.connect=[tcp/127.0.0.1:{port}]"],
