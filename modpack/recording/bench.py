@@ -3,8 +3,8 @@
 Load (recording/synthetic.py): four 240x320 RGB cameras and one depth camera at 30 Hz, two
 7-DoF joint streams at 500 Hz and two wrench streams at 100 Hz, recorded for `seconds` by the
 real recorder processes over the real bus. Beside it, the arms loop (two emulated leader arms
-at 500 Hz, `leader.bench.bus_loop`) runs in its own process, once with the recorder and once
-without, in the same run. Figures: samples the recorder missed, its capacity (how much faster
+at 500 Hz, `leader.bench.bus_loop`) runs in its own process, beside the load generator with the
+recorder and without it, in the same run. Figures: samples the recorder missed, its capacity (how much faster
 than real time its writers write), CPU per writer and stream type, storage against raw, and the
 arms loop's period-error p99 with the recorder on and off. `codec_table` compares the image
 codecs on the same frames (size, encode and decode time, PSNR).
@@ -53,18 +53,43 @@ def arms_loop_beside(seconds: float):
     return proc, out
 
 
+def _config(seconds: float, root: Path, image_codec: str, quality: int):
+    from modpack.config import compose
+
+    return compose(["robot=arx5", "task=cloth", f"record.root={root}", "record.settle_time=0.5", "episodes=1",
+                    f"duration={seconds}", f"record.image_codec={image_codec}", f"record.image_quality={quality}",
+                    "bus.listen=[tcp/127.0.0.1:0]", "dashboard=false"])
+
+
+def source_only(seconds: float, root: Path) -> dict:
+    """The arms loop beside the load generator alone (no recorder): the 'off' case."""
+    from modpack.runtime.supervisor import ProcessSpec, Supervisor
+
+    cfg = _config(seconds, root, "jpeg", 95)
+    state: dict = {"loop": None}
+
+    def on_tick(sup) -> None:
+        if sup.phase == "running" and state["loop"] is None:
+            state["loop"] = arms_loop_beside(max(1.0, seconds - 2.0))
+        elif state["loop"] is not None and state["loop"][0].exitcode is not None:
+            sup.request_stop("arms loop done")
+
+    Supervisor(cfg, [ProcessSpec("source", "modpack.recording.synthetic:SyntheticStreams", LOAD)],
+               on_tick=on_tick).run(duration=seconds + 120)
+    proc, out = state["loop"]
+    proc.join(10)
+    return out.get(timeout=5) if not out.empty() else {"error": "no figures"}
+
+
 def record_load(seconds: float, root: Path, arms_loop: bool = True, image_codec: str = "jpeg",
                 quality: int = 95) -> dict:
-    """Record the load for `seconds` (one episode) and measure it."""
-    from modpack.config import compose
+    """Record the load for `seconds` (one episode) beside the arms loop, and measure both."""
     from modpack.datasets.reader import Dataset
     from modpack.recording import layout, synthetic
     from modpack.recording.plan import recorder_specs, writer_assignment
     from modpack.runtime.supervisor import ProcessSpec, Supervisor
 
-    cfg = compose(["robot=arx5", "task=cloth", f"record.root={root}", "record.settle_time=0.5", "episodes=1",
-                   f"duration={seconds}", f"record.image_codec={image_codec}", f"record.image_quality={quality}",
-                   "bus.listen=[tcp/127.0.0.1:0]", "dashboard=false"])
+    cfg = _config(seconds, root, image_codec, quality)
     streams = synthetic.streams(LOAD)
     specs = [ProcessSpec("source", "modpack.recording.synthetic:SyntheticStreams", LOAD)] + recorder_specs(cfg, streams)
     cpu: dict[str, tuple[float, float]] = {}
@@ -132,13 +157,3 @@ def codec_table(width: int = 320, height: int = 240, frames: int = 30) -> list[d
                      "encode_ms": (t1 - t0) / frames * 1e3, "decode_ms": (t2 - t1) / frames * 1e3,
                      "psnr_db": float("inf") if err == 0 else 10 * np.log10(255.0 ** 2 / err)})
     return rows
-
-
-def run(seconds: float = 60.0, keep: Path | None = None) -> dict:
-    root = keep or Path(tempfile.mkdtemp(prefix="modpack-bench-record-"))
-    from modpack.leader.bench import bus_loop
-
-    off = bus_loop("arx5_6dof", 500.0, max(1.0, seconds - 2.0), busy=False, arms=2)
-    on = record_load(seconds, root)
-    return {"root": str(root), "off": {"p99_ms": off["period_err_p99_ms"], "ticks_per_s": off["ticks_per_s"]},
-            **on, "codecs": codec_table()}

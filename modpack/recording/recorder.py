@@ -34,6 +34,7 @@ def free_gb(path: Path) -> float:
 
 class Recorder(LoopProcess):
     kind = "recorder"
+    background = True  # bulk writing: never ahead of a control loop (runtime/process.py)
 
     def __init__(self, cfg, bus, name, options=None):
         super().__init__(cfg, bus, name, options)

@@ -26,6 +26,7 @@ STATUS_PERIOD = 0.5  # s between status reports
 
 class Writer(LoopProcess):
     kind = "recorder"
+    background = True  # bulk writing: never ahead of a control loop (runtime/process.py)
 
     def __init__(self, cfg, bus, name, options=None):
         super().__init__(cfg, bus, name, options)

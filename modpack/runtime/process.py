@@ -48,6 +48,9 @@ class LoopProcess:
     #: A control loop that must wake on time makes the `realtime` config's requests (CPU wake-up
     #: latency, scheduler slice; runtime/realtime.py) while it runs; `realtime_requests` holds them.
     realtime: ClassVar[bool] = False
+    #: Bulk work that must never delay a control loop (the recorder's writers): the process runs
+    #: at nice 10 under SCHED_BATCH, so a waking control loop preempts it at once.
+    background: ClassVar[bool] = False
 
     def __init__(self, cfg: DictConfig, bus: Bus, name: str, options: dict | None = None):
         self.cfg = cfg
@@ -87,6 +90,15 @@ class _StopFlag:
         self.stop = True
 
 
+def _yield_cpu() -> None:
+    """Nice 10 and SCHED_BATCH for this thread and every thread it starts (no privilege needed)."""
+    try:
+        os.nice(10)
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+
+
 def name_process(name: str) -> None:
     """Show the process as `mp-<name>` in ps and top (Linux keeps 15 bytes of it)."""
     try:
@@ -122,11 +134,13 @@ def _watch_parent(parent: int, flag: "_StopFlag") -> None:
 
 
 def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings, options: dict,
-               ready_conn, error_queue) -> None:
-    """Entry point of a spawned process (see Supervisor)."""
+               ready_conn, error_queue, parent: int | None = None) -> None:
+    """Entry point of a spawned process (see Supervisor). `parent` is the supervisor's pid, as
+    it knew it: read here, it would already be init's if the supervisor died while this
+    process was still starting."""
     name_process(name)
     flag = _StopFlag()
-    parent = os.getppid()
+    parent = os.getppid() if parent is None else parent
     _watch_parent(parent, flag)
     signal.signal(signal.SIGTERM, flag)
     signal.signal(signal.SIGINT, flag)
@@ -138,9 +152,12 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
     code = 0
     requests = None
     try:
+        cls = import_target(target)
+        if cls.background:
+            _yield_cpu()  # before the bus and its threads exist: they inherit it
         bus = Bus(bus_settings, name)
         stats_pub = bus.publisher(f"{STATS_PREFIX}/{name}", ProcessStats)
-        loop = import_target(target)(cfg, bus, name, options)
+        loop = cls(cfg, bus, name, options)
         if loop.realtime:
             requests = loop.realtime_requests = Realtime.from_config(cfg.get("realtime"))
             requests.open()

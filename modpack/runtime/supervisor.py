@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import os
 import queue
 import re
 import signal
@@ -141,7 +142,7 @@ class Supervisor:
             ready, ready_child = self.ctx.Pipe(duplex=False)
             proc = self.ctx.Process(
                 target=run_worker, name=f"modpack-{spec.name}",
-                args=(spec.name, spec.target, cfg_yaml, settings, spec.options, ready_child, self.errors),
+                args=(spec.name, spec.target, cfg_yaml, settings, spec.options, ready_child, self.errors, os.getpid()),
             )
             proc.start()
             ready_child.close()

@@ -195,13 +195,12 @@ def register(app: typer.Typer) -> None:
         import tempfile
         from pathlib import Path
 
-        from modpack.recording.bench import codec_table, record_load
-        from modpack.leader.bench import bus_loop
+        from modpack.recording.bench import codec_table, record_load, source_only
 
         root = Path(tempfile.mkdtemp(prefix="modpack-bench-record-"))
         try:
-            with console.status(f"the arms loop alone for {seconds - 2:g} s"):
-                off = bus_loop("arx5_6dof", 500.0, max(1.0, seconds - 2.0), busy=False, arms=2)
+            with console.status(f"the arms loop beside the load generator, no recorder, for {seconds - 2:g} s"):
+                off = source_only(seconds, root / "off")
             with console.status(f"recording the load for {seconds:g} s beside the arms loop"):
                 r = record_load(seconds, root)
             with console.status("comparing the image codecs"):
@@ -239,12 +238,13 @@ def register(app: typer.Typer) -> None:
                             f"{flush:.2f}" if own else "-", f"{duration / flush:.1f}" if flush else "-")
         console.print(writers)
         on = r["arms_loop"]
-        if "error" in on:
-            console.print(f"[red]arms loop beside the recorder: {on['error']}[/]")
+        if "error" in on or "error" in off:
+            console.print(f"[red]arms loop: {on.get('error') or off.get('error')}[/]")
         else:
-            console.print(f"arms loop (arx5_6dof x 2, 500 Hz) period-error p99: {off['period_err_p99_ms']:.3f} ms alone, "
-                          f"{on['p99_ms']:.3f} ms beside the recorder = {on['p99_ms'] / off['period_err_p99_ms']:.2f}x "
-                          f"({off['ticks_per_s']:.0f} and {on['ticks_per_s']:.0f} ticks/s)", highlight=False)
+            console.print(f"arms loop (arx5_6dof x 2, 500 Hz, beside the load generator) period-error p99: "
+                          f"{off['p99_ms']:.3f} ms without the recorder, {on['p99_ms']:.3f} ms with it = "
+                          f"{on['p99_ms'] / off['p99_ms']:.2f}x ({off['ticks_per_s']:.0f} and "
+                          f"{on['ticks_per_s']:.0f} ticks/s)", highlight=False)
         codec = Table(title="image codecs (synthetic 240x320 frames)", title_justify="left")
         for col in ("codec", "quality", "size/raw", "encode ms", "decode ms", "PSNR dB"):
             codec.add_column(col, justify="left" if col == "codec" else "right")
