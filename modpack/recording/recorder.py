@@ -62,6 +62,7 @@ class Recorder(LoopProcess):
         self.message = ""  # the last thing the operator must know (disk low, write error)
         self.disk_free = float("inf")
         self._quit = False
+        self._start_when_ready = False  # a start pressed before every writer had reported
         self.done_reason = ""  # why the recorder is done: episodes recorded, quit, write error, disk space low
         self._close_deadline = 0.0
         self._next_status = 0.0
@@ -131,7 +132,8 @@ class Recorder(LoopProcess):
             if self._quit or (self.unattended and len(self.done) >= self.unattended):
                 self.state = "done"
                 self.done_reason = self.done_reason or ("quit" if self._quit else "episodes recorded")
-            elif self.unattended and now >= self._ready_at and self._writers_ready():
+            elif (self._start_when_ready or (self.unattended and now >= self._ready_at)) and self._writers_ready():
+                self._start_when_ready = False
                 self._start(now)
         if now >= self._next_status:
             self._publish_status(now)
@@ -141,7 +143,8 @@ class Recorder(LoopProcess):
         cmd = msg.command
         if cmd == "start" and self.state == "idle":
             if not self._writers_ready():
-                self.message = "writers not ready yet"
+                self.message = "starting as soon as every writer is ready"
+                self._start_when_ready = True
             else:
                 self._start(now)
         elif cmd == "stop" and self.state == "recording":

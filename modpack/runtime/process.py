@@ -28,6 +28,7 @@ from modpack.runtime.realtime import Realtime
 
 STATS_PERIOD = 0.5  # s between ProcessStats messages
 READY = b"ready"  # what a worker sends the supervisor when its setup is done
+BACKGROUND_NICE = 0  # nice of background work (SCHED_BATCH alone: a fair share, but no preempting a loop on wake-up)
 ORPHAN_GRACE = 20.0  # s an orphaned worker gets for its teardown (torque off, files closed) before it exits
 
 
@@ -48,8 +49,9 @@ class LoopProcess:
     #: A control loop that must wake on time makes the `realtime` config's requests (CPU wake-up
     #: latency, scheduler slice; runtime/realtime.py) while it runs; `realtime_requests` holds them.
     realtime: ClassVar[bool] = False
-    #: Bulk work that must never delay a control loop (the recorder's writers): the process runs
-    #: at nice 10 under SCHED_BATCH, so a waking control loop preempts it at once.
+    #: Bulk work that must not delay a control loop (the recorder's writers): after setup its
+    #: main thread, and the threads it starts, run at BACKGROUND_NICE under SCHED_BATCH, so a
+    #: waking control loop preempts them; the bus's receiving threads keep their priority.
     background: ClassVar[bool] = False
 
     def __init__(self, cfg: DictConfig, bus: Bus, name: str, options: dict | None = None):
@@ -91,9 +93,10 @@ class _StopFlag:
 
 
 def _yield_cpu() -> None:
-    """Nice 10 and SCHED_BATCH for this thread and every thread it starts (no privilege needed)."""
+    """BACKGROUND_NICE and SCHED_BATCH for this thread and every thread it starts from now on
+    (Linux: per thread; no privilege needed)."""
     try:
-        os.nice(10)
+        os.nice(BACKGROUND_NICE)
         os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
     except (OSError, AttributeError):
         pass
@@ -152,16 +155,17 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
     code = 0
     requests = None
     try:
-        cls = import_target(target)
-        if cls.background:
-            _yield_cpu()  # before the bus and its threads exist: they inherit it
         bus = Bus(bus_settings, name)
         stats_pub = bus.publisher(f"{STATS_PREFIX}/{name}", ProcessStats)
-        loop = cls(cfg, bus, name, options)
+        loop = import_target(target)(cfg, bus, name, options)
         if loop.realtime:
             requests = loop.realtime_requests = Realtime.from_config(cfg.get("realtime"))
             requests.open()
         loop.setup()
+        if loop.background:
+            # after setup: the bus's receiving threads exist and keep their priority (a starved
+            # one drops messages); this thread and those it starts from now on (zarr's) yield
+            _yield_cpu()
         _check_no_torch(loop)
         pacer = RatePacer(loop.rate_hz)
         try:

@@ -105,7 +105,8 @@ def register(app: typer.Typer) -> None:
                     with Live(console=console, refresh_per_second=4, transient=True) as live:
                         def on_tick(sup: Supervisor) -> None:
                             link.tick(sup)
-                            live.update(Group(dashboard.live_view(sup), record_panel(link.report)))
+                            # the recorder's panel first: a short terminal crops the bottom
+                            live.update(Group(record_panel(link.report), dashboard.live_view(sup)))
 
                         report = Supervisor(cfg, specs, on_tick=on_tick).run(run_for)
                 else:
