@@ -321,7 +321,11 @@ def test_modpack_leader_emulate_serves_any_sdk_client():
         assert all(abs(a - b) < 60 for a, b in zip(positions[True], positions[False])), positions
     finally:
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=20)
+        try:
+            out, _ = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:  # never leave it running (it would load every later test)
+            proc.kill()
+            out, _ = proc.communicate()
     assert "stopped" in out
 
 

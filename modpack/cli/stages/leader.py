@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import signal
 import time
 from pathlib import Path
 from typing import Iterator, List, Optional
@@ -177,6 +178,10 @@ def emulate_command(
             raise FileNotFoundError(f"{folder}/motors.yaml not found: run `modpack leader generate` first")
         hand = own.get("hand", "false").lower() in ("1", "true", "yes", "on")
         options = EmulatorOptions(leader=str(folder), arms=list(cfg.leader_arm.arms), hand=hand)
+    # Ctrl-C and SIGTERM stop it, even when it was started with SIGINT ignored (a shell's
+    # background job without job control ignores it, and Python then installs no handler)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         emulator = EmulatorProcess(options)
     except RuntimeError as err:
