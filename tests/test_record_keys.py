@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import pty
 import select
+import subprocess
 import sys
 
 import pytest
@@ -28,10 +29,13 @@ def _read(fd: int, into: bytearray) -> None:
 
 
 def test_keys_start_and_stop_episodes(tmp_path):
-    pid, fd = pty.fork()
-    if pid == 0:  # the child: modpack record on the terminal
-        os.execv(sys.executable, [sys.executable, "-m", "modpack.cli.main", "record", "robot=arx5", "operator=scripted",
-                                  "task=cloth", f"record.root={tmp_path}", "bus.listen=[tcp/127.0.0.1:0]"])
+    # modpack record on a pseudo-terminal (subprocess, not pty.fork: forking this process, which
+    # holds other tests' threads, can deadlock the child before it execs)
+    fd, slave = pty.openpty()
+    child = subprocess.Popen([sys.executable, "-m", "modpack.cli.main", "record", "robot=arx5", "operator=scripted",
+                              "task=cloth", f"record.root={tmp_path}", "bus.listen=[tcp/127.0.0.1:0]"],
+                             stdin=slave, stdout=slave, stderr=slave, start_new_session=True)
+    os.close(slave)
     screen = bytearray()
     statuses: list[int] = []
     ds = tmp_path / "cloth"
@@ -61,21 +65,17 @@ def test_keys_start_and_stop_episodes(tmp_path):
 
         def exited() -> bool:  # keep reading: a full terminal buffer would block the live view
             _read(fd, screen)
-            done, status = os.waitpid(pid, os.WNOHANG)
-            if done:
-                statuses.append(status)
-            return bool(done)
+            if child.poll() is not None:
+                statuses.append(child.returncode)
+            return bool(statuses)
 
         assert wait_for(exited, 60), screen[-2000:].decode(errors="replace")
     finally:
         if not statuses:
-            try:
-                os.kill(pid, 9)
-                os.waitpid(pid, 0)
-            except (ProcessLookupError, ChildProcessError):
-                pass
+            child.kill()
+            child.wait()
         os.close(fd)
-    assert os.waitstatus_to_exitcode(statuses[0]) == 0, screen[-3000:].decode(errors="replace")
+    assert statuses[0] == 0, screen[-3000:].decode(errors="replace")
     first, second = episodes()
     assert first.outcome == "success" and second.outcome == "failure"
     assert first.attrs["stopped_by"] == "operator" and 1.0 < first.duration_s < 20
