@@ -14,6 +14,8 @@ from modpack.recording import recovery
 def settle_uncommitted(dataset: Path, recover: bool, discard: bool) -> list[str]:
     """Recover or discard every uncommitted episode of `dataset`, as the flags (or, at a
     terminal, the user) say; without either off a terminal, one line and exit 2."""
+    if recover and discard:
+        raise fail("--recover and --discard exclude each other")
     found = recovery.uncommitted(dataset)
     if not found:
         return []

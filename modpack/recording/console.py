@@ -13,6 +13,8 @@ from rich.console import Group
 from rich.table import Table
 from rich.text import Text
 
+from modpack.runtime.dashboard import fmt
+
 #: key -> (command, outcome) sent on record/control
 KEYS = {
     "s": ("start", ""),
@@ -59,10 +61,6 @@ class KeyReader:
         return out
 
 
-def _fmt(v, spec=".1f") -> str:
-    return "-" if v is None else format(v, spec)
-
-
 def record_panel(report: Optional[dict]) -> Group:
     if report is None:
         return Group(Text("recorder: starting", style="bold"))
@@ -70,8 +68,8 @@ def record_panel(report: Optional[dict]) -> Group:
     style = "bold red" if state == "recording" else "bold"
     head = f"recorder: {state}"
     if report.get("episode"):
-        head += f" {report['episode']} {_fmt(report.get('elapsed_s'))} s"
-    head += f" | {len(report.get('done', []))} episodes this run | {_fmt(report.get('disk_free_gb'))} GB free"
+        head += f" {report['episode']} {fmt(report.get('elapsed_s'))} s"
+    head += f" | {len(report.get('done', []))} episodes this run | {fmt(report.get('disk_free_gb'))} GB free"
     parts = [Text(head, style=style)]
     if report.get("message"):
         parts.append(Text(report["message"], style="yellow"))
@@ -84,7 +82,7 @@ def record_panel(report: Optional[dict]) -> Group:
             table.add_column(col, justify="left" if col in ("stream", "state") else "right")
         for name, s in sorted(streams.items()):
             bad = s.get("stalled") or s.get("gaps")
-            table.add_row(name, str(s.get("rows")), _fmt(s.get("rate_hz")), str(s.get("gaps")), str(s.get("stalls")),
+            table.add_row(name, str(s.get("rows")), fmt(s.get("rate_hz")), str(s.get("gaps")), str(s.get("stalls")),
                           Text("stalled" if s.get("stalled") else "ok", style="red" if bad else "green"))
         parts.append(table)
     return Group(*parts)
@@ -95,7 +93,7 @@ def episodes_table(done: list[dict]) -> Table:
     for col in ("episode", "outcome", "duration s", "committed", "stopped by", "errors"):
         table.add_column(col)
     for e in done:
-        table.add_row(e["episode"], str(e.get("outcome") or "unlabelled"), _fmt(e.get("duration_s")),
+        table.add_row(e["episode"], str(e.get("outcome") or "unlabelled"), fmt(e.get("duration_s")),
                       "yes" if e.get("committed") else Text("no", style="red"), e.get("stopped_by", ""),
                       "; ".join(e.get("errors", [])) or "-")
     return table

@@ -60,11 +60,7 @@ def open_dataset(path: Path, task: str = "") -> zarr.Group:
 
 
 def is_dataset(path: Path) -> bool:
-    try:
-        meta = json.loads((path / "zarr.json").read_text())
-    except (OSError, ValueError):
-        return False
-    return "modpack_dataset" in meta.get("attributes", {})
+    return "modpack_dataset" in _node(path).get("attributes", {})
 
 
 def episode_names(dataset: Path) -> list[str]:
@@ -208,16 +204,19 @@ def unfinished_stream_dirs(episode: Path) -> list[Path]:
         folder = meta.parent
         if folder == episode:
             continue
-        try:
-            doc = json.loads(meta.read_text())
-        except (OSError, ValueError):
-            continue
+        doc = _node(folder)
         if doc.get("node_type") == "group" and "stream" not in doc.get("attributes", {}):
-            has_arrays = any((child / "zarr.json").exists() and
-                             '"array"' in (child / "zarr.json").read_text() for child in folder.iterdir() if child.is_dir())
-            if has_arrays:
+            if any(_node(child).get("node_type") == "array" for child in folder.iterdir() if child.is_dir()):
                 out.append(folder)
     return out
+
+
+def _node(folder: Path) -> dict:
+    """A zarr node's metadata document ({} where there is none or it does not parse)."""
+    try:
+        return json.loads((folder / "zarr.json").read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def stream_groups(episode: Path) -> dict[str, zarr.Group]:

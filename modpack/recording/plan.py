@@ -21,7 +21,7 @@ class StreamSpec:
     image: bool = False  # a camera stream (RGB or depth): written by a camera writer
 
 
-def _spec(name: str, cls: type, image: bool = False) -> StreamSpec:
+def stream_spec(name: str, cls: type, image: bool = False) -> StreamSpec:
     return StreamSpec(name, f"{cls.__module__}:{cls.__qualname__}", image)
 
 
@@ -31,19 +31,19 @@ def recorded_streams(cfg) -> list[StreamSpec]:
     robot = cfg.robot
     streams = []
     for group, g in robot.groups.items():
-        streams.append(_spec(keys.command_stream(group), JointCommand))
-        streams.append(_spec(keys.state_stream(group), JointState))
+        streams.append(stream_spec(keys.command_stream(group), JointCommand))
+        streams.append(stream_spec(keys.state_stream(group), JointState))
         if g.wrench_sensor:
-            streams.append(_spec(keys.wrench_stream(group), Wrench))
+            streams.append(stream_spec(keys.wrench_stream(group), Wrench))
     if robot.base is not None:
-        streams += [_spec(keys.BASE_COMMAND, BaseCommand), _spec(keys.BASE_STATE, BaseState)]
+        streams += [stream_spec(keys.BASE_COMMAND, BaseCommand), stream_spec(keys.BASE_STATE, BaseState)]
     for name, cam in robot.cameras.items():
-        streams.append(_spec(keys.camera_stream(name), CameraFrame, image=True))
+        streams.append(stream_spec(keys.camera_stream(name), CameraFrame, image=True))
         if cam.depth:
-            streams.append(_spec(keys.depth_stream(name), DepthFrame, image=True))
+            streams.append(stream_spec(keys.depth_stream(name), DepthFrame, image=True))
     for module in enabled_modules(cfg):
         for stream, cls in registry.modules.get(module).outputs(cfg).items():
-            streams.append(_spec(stream, cls))
+            streams.append(stream_spec(stream, cls))
     seen, unique = set(), []
     for s in streams:
         if s.name not in seen:
@@ -77,8 +77,10 @@ def recorder_specs(cfg, streams: list[StreamSpec] | None = None) -> list[Process
     every writer is listening)."""
     streams = recorded_streams(cfg) if streams is None else streams
     assignment = writer_assignment(streams, cfg.record.camera_writers)
-    specs = [ProcessSpec(name, WRITER_TARGET, {"streams": [[s.name, s.message] for s in specs]})
+    # an episode open at shutdown is closed first: each gets the recorder's patience and more
+    grace = float(cfg.record.close_timeout) + 5.0
+    specs = [ProcessSpec(name, WRITER_TARGET, {"streams": [[s.name, s.message] for s in specs]}, stop_grace=grace)
              for name, specs in assignment.items()]
     specs.append(ProcessSpec("recorder", RECORDER_TARGET, {
-        "writers": list(assignment), "streams": [s.name for s in streams]}))
+        "writers": list(assignment), "streams": [s.name for s in streams]}, stop_grace=grace))
     return specs

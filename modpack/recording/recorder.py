@@ -115,8 +115,9 @@ class Recorder(LoopProcess):
         if self.state == "recording":
             if now >= self._next_disk:
                 self._check_disk(now)
-            if self._writer_errors():
-                self.message = "write error: " + "; ".join(self._writer_errors()) + "; no new episode starts"
+            errors = self._writer_errors()
+            if errors:
+                self.message = "write error: " + "; ".join(errors) + "; no new episode starts"
                 self._quit, self.done_reason = True, "write error"
                 self._stop(now, self.outcome, "write error")
             elif self.unattended and now - self.started >= self.episode_length:
@@ -197,16 +198,18 @@ class Recorder(LoopProcess):
         return [r["error"] for r in self.writer_reports.values()
                 if r.get("episode") == self.episode and r.get("state") == "error" and r.get("error")]
 
+    def _closed_by(self, name: str) -> bool:
+        """The writer has reported this episode closed."""
+        return self.episode in self.writer_reports.get(name, {}).get("closed", [])
+
     def _writers_closed(self) -> bool:
-        return all(self.episode in self.writer_reports.get(n, {}).get("closed", []) or not self.writer_alive.get(n, True)
-                   for n in self.writer_names)
+        return all(self._closed_by(n) or not self.writer_alive.get(n, True) for n in self.writer_names)
 
     def _writers_silent(self, now: float) -> bool:
         """Every writer that has not closed the episode has made no progress (rows written, state)
         for record.close_timeout: one that still writes is waited for (a loaded machine gets it
         done later)."""
-        waiting = [n for n in self.writer_names
-                   if self.episode not in self.writer_reports.get(n, {}).get("closed", []) and self.writer_alive.get(n, True)]
+        waiting = [n for n in self.writer_names if not self._closed_by(n) and self.writer_alive.get(n, True)]
         timeout = float(self.rcfg.close_timeout)
         return now >= self._close_deadline and all(now - self.writer_heard.get(n, 0.0) > timeout for n in waiting)
 
@@ -223,7 +226,7 @@ class Recorder(LoopProcess):
             self._stop(now, self.outcome, "disk space low")
 
     def _finalize(self) -> None:
-        closed = [n for n in self.writer_names if self.episode in self.writer_reports.get(n, {}).get("closed", [])]
+        closed = [n for n in self.writer_names if self._closed_by(n)]
         missing = [n for n in self.writer_names if n not in closed]
         health: dict = {}
         errors = []

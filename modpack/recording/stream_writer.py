@@ -78,7 +78,6 @@ class StreamWriter:
         self._opened = time.monotonic()
         self.error: Optional[str] = None
         self.flush_seconds = 0.0  # s of CPU-side wall time spent in flush (capacity figure)
-        self.bytes_in = 0  # raw bytes of the rows written (storage ratio figure)
 
     # -- rows in
     def add(self, msg: Message, recv: float) -> None:
@@ -139,7 +138,6 @@ class StreamWriter:
             self._reserve_rows(n1)
             for name, values in block.items():
                 self.arrays[name][n0:n1] = values
-                self.bytes_in += values.nbytes if values.dtype != object else sum(len(v) for v in values)
             self.health.rows = n1
             self.health.shape_changes += mismatched
             self.group.attrs.update({"rows": n1})

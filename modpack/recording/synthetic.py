@@ -12,7 +12,7 @@ import numpy as np
 
 from modpack.bus import keys
 from modpack.bus.messages import CameraFrame, DepthFrame, JointState, Wrench
-from modpack.recording.plan import StreamSpec, _spec
+from modpack.recording.plan import StreamSpec, stream_spec
 from modpack.runtime.process import LoopProcess
 from modpack.sim.camera import SyntheticCamera
 
@@ -27,10 +27,10 @@ def settings(options: dict) -> dict:
 def streams(options: dict) -> list[StreamSpec]:
     """What the generator publishes, for the recorder's plan."""
     o = settings(options)
-    out = [_spec(keys.camera_stream(f"cam{i}"), CameraFrame, image=True) for i in range(o["cameras"])]
-    out += [_spec(keys.depth_stream(f"cam{i}"), DepthFrame, image=True) for i in range(o["depth"])]
-    out += [_spec(keys.state_stream(f"arm{i}"), JointState) for i in range(o["joints"])]
-    out += [_spec(keys.wrench_stream(f"arm{i}"), Wrench) for i in range(o["wrenches"])]
+    out = [stream_spec(keys.camera_stream(f"cam{i}"), CameraFrame, image=True) for i in range(o["cameras"])]
+    out += [stream_spec(keys.depth_stream(f"cam{i}"), DepthFrame, image=True) for i in range(o["depth"])]
+    out += [stream_spec(keys.state_stream(f"arm{i}"), JointState) for i in range(o["joints"])]
+    out += [stream_spec(keys.wrench_stream(f"arm{i}"), Wrench) for i in range(o["wrenches"])]
     return out
 
 

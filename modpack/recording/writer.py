@@ -155,8 +155,7 @@ class Writer(LoopProcess):
             rate = h.rate_hz()
             out[stream] = {"rows": h.rows + len(writer.pending), "written": h.rows, "gaps": h.gaps,
                            "stalled": writer.stalled(now), "stalls": h.stalls,
-                           "rate_hz": None if rate is None else round(rate, 2),
-                           "flush_s": round(writer.flush_seconds, 4), "bytes_in": writer.bytes_in}
+                           "rate_hz": None if rate is None else round(rate, 2)}
         return out
 
     def _publish_status(self) -> None:

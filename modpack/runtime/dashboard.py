@@ -13,7 +13,8 @@ from rich.text import Text
 from modpack.runtime.supervisor import RunReport, Supervisor
 
 
-def _fmt(value, spec: str = ".1f", none: str = "-") -> str:
+def fmt(value, spec: str = ".1f", none: str = "-") -> str:
+    """A figure for a table cell; `none` where there is none yet."""
     return none if value is None else format(value, spec)
 
 
@@ -22,8 +23,8 @@ def process_table(stats: dict, title: str = "processes") -> Table:
     for col in ("process", "rate Hz", "target Hz", "period err p50 ms", "period err p99 ms", "overruns", "status"):
         table.add_column(col, justify="left" if col in ("process", "status") else "right")
     for name, s in sorted(stats.items()):
-        table.add_row(name, _fmt(s.rate_hz), _fmt(s.target_hz, ".0f"), _fmt(s.period_err_p50_ms, ".3f"),
-                      _fmt(s.period_err_p99_ms, ".3f"), str(s.overruns), s.status.removeprefix("final: "))
+        table.add_row(name, fmt(s.rate_hz), fmt(s.target_hz, ".0f"), fmt(s.period_err_p50_ms, ".3f"),
+                      fmt(s.period_err_p99_ms, ".3f"), str(s.overruns), s.status.removeprefix("final: "))
     return table
 
 
@@ -68,17 +69,17 @@ def stream_table(stats: dict, final: bool, title: str = "streams") -> Table:
     for col in cols:
         table.add_column(col, justify="left" if col in ("stream", "from", "to") else "right")
     for stream, sender, receiver, sent, st in stream_rows(stats):
-        row = [stream, sender, receiver, _fmt(sent, "d")]
+        row = [stream, sender, receiver, fmt(sent, "d")]
         if st is None:
             row += ["-"] * (len(cols) - len(row))
             table.add_row(*row)
             continue
         rate = st.get("mean_rate_hz") if final else st.get("rate_hz")
-        row += [str(st["count"]), _fmt(rate)]
+        row += [str(st["count"]), fmt(rate)]
         if not final:
             age = st.get("age_ms")
-            row.append(Text(_fmt(age), style="red" if age is not None and age > 200 else ""))
-        row += [_fmt(st["latency_p50_ms"], ".3f"), _fmt(st["latency_p99_ms"], ".3f"), str(st["dropped"]),
+            row.append(Text(fmt(age), style="red" if age is not None and age > 200 else ""))
+        row += [fmt(st["latency_p50_ms"], ".3f"), fmt(st["latency_p99_ms"], ".3f"), str(st["dropped"]),
                 str(st["decode_errors"])]
         table.add_row(*row)
     return table

@@ -102,14 +102,22 @@ def _yield_cpu() -> None:
         pass
 
 
-def name_process(name: str) -> None:
-    """Show the process as `mp-<name>` in ps and top (Linux keeps 15 bytes of it)."""
+PR_SET_PDEATHSIG, PR_SET_NAME = 1, 15  # prctl(2) options
+
+
+def _prctl(option: int, arg) -> None:
+    """A Linux process setting; elsewhere (or where it fails) nothing happens."""
     try:
         import ctypes
 
-        ctypes.CDLL(None, use_errno=True).prctl(15, f"mp-{name}".encode()[:15], 0, 0, 0)  # PR_SET_NAME
+        ctypes.CDLL(None, use_errno=True).prctl(option, arg, 0, 0, 0)
     except (OSError, AttributeError):
         pass
+
+
+def name_process(name: str) -> None:
+    """Show the process as `mp-<name>` in ps and top (Linux keeps 15 bytes of it)."""
+    _prctl(PR_SET_NAME, f"mp-{name}".encode()[:15])
 
 
 def _watch_parent(parent: int, flag: "_StopFlag") -> None:
@@ -117,12 +125,7 @@ def _watch_parent(parent: int, flag: "_StopFlag") -> None:
     (PR_SET_PDEATHSIG), and a thread that sees the parent gone asks the loop to stop, then
     ends the process after ORPHAN_GRACE even if the main thread is stuck (a lock the dead
     supervisor held, a device that does not answer)."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+    _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -179,8 +182,6 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
             if now >= next_stats:
                 _publish_stats(stats_pub, loop, pacer, bus, now)
                 next_stats = now + STATS_PERIOD
-                if os.getppid() != parent:  # the supervisor is gone: do not run on as an orphan
-                    break
                 _check_no_torch(loop)
     except FatalError as err:
         error_queue.put((name, str(err)))

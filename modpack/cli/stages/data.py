@@ -14,6 +14,7 @@ from modpack.cli.common import EXIT_FAILED, console, fail
 from modpack.cli.recovery import settle_uncommitted
 from modpack.datasets.reader import Dataset, DatasetError, Episode, resolve_dataset
 from modpack.recording import layout
+from modpack.runtime.dashboard import fmt
 
 ROOT_HELP = "Folder that holds the datasets (default: record.root, $XDG_DATA_HOME/modpack/datasets)."
 DATASET_HELP = "A dataset: a task name under the root (e.g. cloth) or a folder."
@@ -34,10 +35,6 @@ def _size(n: int) -> str:
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
         n /= 1000
     return str(n)
-
-
-def _fmt(v, spec=".1f") -> str:
-    return "-" if v is None else format(v, spec)
 
 
 @data_app.command("ls")
@@ -66,7 +63,7 @@ def ls(dataset: Optional[str] = typer.Argument(None, help=DATASET_HELP + " Witho
     for ep in ds.episodes():
         try:
             state = "committed" if ep.committed and not ep.recovered else "recovered" if ep.committed else "UNCOMMITTED"
-            table.add_row(ep.name, ep.outcome or "unlabelled", _fmt(ep.duration_s), str(len(ep.attrs.get("streams", []))),
+            table.add_row(ep.name, ep.outcome or "unlabelled", fmt(ep.duration_s), str(len(ep.attrs.get("streams", []))),
                           Text(state, style="red" if state == "UNCOMMITTED" else ""))
         except DatasetError as err:
             table.add_row(ep.name, "-", "-", "-", Text(str(err), style="red"))
@@ -92,7 +89,7 @@ def info(dataset: str = typer.Argument(..., help=DATASET_HELP),
 
 def _episode_info(ep: Episode) -> None:
     a = ep.attrs
-    head = (f"[bold]{ep.name}[/] outcome={ep.outcome or 'unlabelled'} duration={_fmt(ep.duration_s)} s "
+    head = (f"[bold]{ep.name}[/] outcome={ep.outcome or 'unlabelled'} duration={fmt(ep.duration_s)} s "
             f"size={_size(ep.size_bytes())} {'committed' if ep.committed else '[red]UNCOMMITTED[/]'}"
             f"{' (recovered)' if ep.recovered else ''} stopped_by={a.get('stopped_by', '-')} "
             f"robot={a.get('robot')} task={a.get('task')} commit={a.get('git_commit') or '-'}")
@@ -103,9 +100,9 @@ def _episode_info(ep: Episode) -> None:
     for stream in ep.streams:
         h = ep.health(stream)
         bad = h.get("stalls") or h.get("gaps") or h.get("error")
-        table.add_row(Text(stream, style="red" if bad else ""), str(ep.rows(stream)), _fmt(ep.rate_hz(stream)),
-                      str(h.get("gaps", "-")), str(h.get("stalls", "-")), _fmt(h.get("longest_silence_s"), ".3f"),
-                      _fmt(h.get("age_p50_ms"), ".2f"), _fmt(h.get("age_p99_ms"), ".2f"))
+        table.add_row(Text(stream, style="red" if bad else ""), str(ep.rows(stream)), fmt(ep.rate_hz(stream)),
+                      str(h.get("gaps", "-")), str(h.get("stalls", "-")), fmt(h.get("longest_silence_s"), ".3f"),
+                      fmt(h.get("age_p50_ms"), ".2f"), fmt(h.get("age_p99_ms"), ".2f"))
     console.print(table)
     for err in a.get("write_errors") or []:
         console.print(f"[red]write error: {err}[/]")
@@ -119,8 +116,6 @@ def check(dataset: str = typer.Argument(..., help=DATASET_HELP),
     """Read back every chunk of every episode; name each one that does not decode."""
     from modpack.datasets.check import check_episode
 
-    if recover and discard:
-        raise fail("--recover and --discard exclude each other")
     ds = _open(dataset, root)
     settle_uncommitted(ds.path, recover, discard)
     episodes = ds.episodes()

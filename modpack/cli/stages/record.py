@@ -68,8 +68,6 @@ def register(app: typer.Typer) -> None:
         records N episodes of duration= seconds by itself.
         Example: modpack record robot=arx5 modules=[arms,base,head] operator=scripted task=cloth episodes=2 duration=10
         """
-        if recover and discard:
-            raise fail("--recover and --discard exclude each other")
         cfg = load_config(overrides)
         if cfg.task is None:
             raise fail("record needs a task (task=cloth or task=box): the dataset is named after it")
@@ -91,8 +89,6 @@ def register(app: typer.Typer) -> None:
             raise fail(f"cannot use the dataset folder {dataset}: {err.strerror or err}") from None
         if free < float(cfg.record.min_free_gb):
             raise fail(f"only {free:.1f} GB free on {dataset}'s disk (record.min_free_gb={cfg.record.min_free_gb})")
-        for spec in recording:
-            spec.stop_grace = float(cfg.record.close_timeout) + 5.0
         specs = specs + recording
         console.print(f"[bold]modpack record[/] robot={cfg.robot.name} task={cfg.task.name} -> {dataset}")
         console.print(f"processes: {', '.join(s.name for s in specs)}")
