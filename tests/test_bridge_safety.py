@@ -1,5 +1,7 @@
 """Bridge safety: NaN, inf, wrong shapes, out-of-limit and stale commands never move the
-follower out of bounds (hypothesis over random bad messages), driven tick by tick."""
+follower out of bounds (hypothesis over random bad messages), driven tick by tick, on every
+follower backend: the kinematic one (lands on each setpoint) and MuJoCo physics (servos
+that lag and are pushed by dynamics). Every assertion reads the follower's measured state."""
 
 from __future__ import annotations
 
@@ -18,10 +20,11 @@ DT = 1.0 / 500.0
 
 
 class Harness:
-    """A Bridge with the simulated follower, stepped with a synthetic clock."""
+    """A Bridge with a simulated follower, stepped with a synthetic clock."""
 
-    def __init__(self, robot: str):
-        self.cfg = compose([f"robot={robot}", "bus.command_timeout=0.1"])
+    def __init__(self, robot: str, backend: str):
+        self.cfg = compose([f"robot={robot}", "bus.command_timeout=0.1", f"robot.bridge.backend={backend}",
+                            "~task"])  # no task: an empty world, no counter in the arms' way
         self.bus = Bus(BusSettings(robot="safety", listen=[f"tcp/127.0.0.1:{free_port()}"]), "bridge-test")
         self.bridge = Bridge(self.cfg, self.bus, "bridge")
         self.bridge.setup()
@@ -31,7 +34,26 @@ class Harness:
         for _ in range(n):
             self.now += DT
             self.bridge.step(self.now)
-        return self.bridge.follower
+        return self
+
+    def measured(self):
+        return self.bridge.follower.read(self.now)
+
+    def q(self, group: str) -> np.ndarray:
+        return self.measured().groups[group].position
+
+    def setpoint(self, group: str) -> np.ndarray:
+        """What the bridge sent the follower this tick (the kinematic one lands on it exactly)."""
+        return self.bridge.setpoints[group].copy()
+
+    def assert_measured_in_limits(self, group: str, g) -> None:
+        # MuJoCo's joint limits are stiff constraints, not clips: a joint may press 2 mrad past one.
+        q = self.q(group)
+        assert np.all(q >= g.lower - 2e-3) and np.all(q <= g.upper + 2e-3)
+
+    @property
+    def base_pose(self) -> np.ndarray:
+        return self.measured().base_pose
 
     def offer(self, group: str, position, gripper=()) -> bool:
         msg = JointCommand(position=np.asarray(position, float), gripper=np.asarray(gripper, float))
@@ -42,9 +64,10 @@ class Harness:
         self.bus.close()
 
 
-@pytest.fixture(scope="module", params=["arx5", "rby1m"])
+@pytest.fixture(scope="module", params=[("arx5", "sim_kinematic"), ("rby1m", "sim_kinematic"),
+                                        ("arx5", "mujoco"), ("rby1m", "mujoco")], ids=lambda p: "-".join(p))
 def harness(request):
-    h = Harness(request.param)
+    h = Harness(*request.param)
     yield h
     h.close()
 
@@ -65,7 +88,7 @@ def test_non_finite_or_misshapen_commands_never_move_the_follower(harness, data)
     _reset(h)
     group = data.draw(st.sampled_from(sorted(h.bridge.model.groups)))
     g = h.bridge.model.groups[group]
-    home = h.bridge.follower.q[group].copy()
+    home = h.q(group).copy()
     kind = data.draw(st.sampled_from(["nan_joint", "nan_gripper", "short", "long"]))
     position = home + data.draw(st.floats(-0.3, 0.3))
     gripper = np.array([0.02]) if g.gripper_range else np.zeros(0)
@@ -84,7 +107,9 @@ def test_non_finite_or_misshapen_commands_never_move_the_follower(harness, data)
     # (nan_gripper on a group without a gripper: the shape check rejects it instead)
     assert not accepted
     assert h.bridge.gates[group].counters.rejected == before + 1
-    np.testing.assert_array_equal(f.q[group], home)
+    # A physics follower holds to rounding (1e-17 rad), not to the bit; a command that got
+    # through would move it by at least a tick of motion (1e-3 rad and more).
+    np.testing.assert_allclose(f.q(group), home, rtol=0, atol=1e-9)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -95,19 +120,20 @@ def test_any_finite_target_stays_in_limits_and_is_rate_limited(harness, data):
     group = data.draw(st.sampled_from(sorted(h.bridge.model.groups)))
     g = h.bridge.model.groups[group]
     target = np.array(data.draw(st.lists(st.floats(-1e6, 1e6), min_size=g.dof, max_size=g.dof)))
-    q_prev = h.bridge.follower.q[group].copy()
+    q_prev = h.setpoint(group)
     v_prev = np.zeros(g.dof)
     for _ in range(8):
         h.offer(group, target)
         for _ in range(25):
             f = h.tick()
-            q = f.q[group]
+            q = f.setpoint(group)
             assert np.all(q >= g.lower - 1e-12) and np.all(q <= g.upper + 1e-12)
             v = (q - q_prev) / DT
             assert np.all(np.abs(v) <= g.max_velocity * (1 + 1e-9) + 1e-9)
             # The last tick of an approach may brake up to 15 % harder (time discretisation).
             assert np.all(np.abs(v - v_prev) <= g.max_acceleration * DT * 1.15 + 1e-9)
             q_prev, v_prev = q.copy(), v
+        f.assert_measured_in_limits(group, g)
 
 
 def test_stale_command_holds(harness):
@@ -115,16 +141,16 @@ def test_stale_command_holds(harness):
     _reset(h)
     group = sorted(h.bridge.model.groups)[0]
     g = h.bridge.model.groups[group]
-    target = g.clamp(h.bridge.follower.q[group] + 1.0)
+    target = g.clamp(h.q(group) + 1.0)
     h.offer(group, target)
     h.tick(int(0.1 / DT))  # moving, command still fresh
     assert h.bridge.gates[group].state() == "tracking"
     h.tick(int(0.05 / DT) + 2)  # now stale
     assert h.bridge.gates[group].state() == "holding"
     h.tick(int(1.0 / DT))
-    held = h.bridge.follower.q[group].copy()
+    held = h.q(group).copy()
     h.tick(int(1.0 / DT))
-    np.testing.assert_allclose(h.bridge.follower.q[group], held, atol=1e-12)
+    np.testing.assert_allclose(h.q(group), held, atol=1e-12)
     assert np.any(np.abs(held - target) > 0.1), "a stale command must not be followed to its target"
     assert h.bridge.report()[group]["state"] == "holding"
 
@@ -132,28 +158,29 @@ def test_stale_command_holds(harness):
 def test_out_of_limit_command_is_clamped_and_counted(harness):
     h = harness
     _reset(h)
-    group = sorted(h.bridge.model.groups)[-1]
+    group = h.cfg.robot.head_group  # light enough for a physics follower to reach every limit
     g = h.bridge.model.groups[group]
     h.offer(group, g.upper + 5.0)
     assert h.bridge.gates[group].counters.clamped == 1
     for _ in range(400):
         h.offer(group, g.upper + 5.0)
         h.tick(5)
-    np.testing.assert_allclose(h.bridge.follower.q[group], g.upper, atol=1e-6)
+    np.testing.assert_allclose(h.setpoint(group), g.upper, atol=1e-6)
+    h.assert_measured_in_limits(group, g)
 
 
 def test_base_rejects_nan_and_clamps_distance(harness):
     h = harness
     _reset(h)
     gate = h.bridge.base_gate
-    pose = h.bridge.follower.base_pose.copy()
+    pose = h.base_pose.copy()
     assert not gate.offer(BaseCommand(x=float("nan"), y=0.0, yaw=0.0), pose, h.now)
     h.tick(100)
-    np.testing.assert_array_equal(h.bridge.follower.base_pose, pose)
+    np.testing.assert_allclose(h.base_pose, pose, rtol=0, atol=1e-9)  # (a physics base holds to rounding)
     base_cfg = h.cfg.robot.base
     prev = pose.copy()
     for _ in range(200):
-        gate.offer(BaseCommand(x=100.0, y=0.0, yaw=0.0), h.bridge.follower.base_pose, h.now)
+        gate.offer(BaseCommand(x=100.0, y=0.0, yaw=0.0), h.base_pose, h.now)
         f = h.tick()
         speed = np.hypot(*(f.base_pose[:2] - prev[:2])) / DT
         assert speed <= base_cfg.max_linear_velocity * (1 + 1e-9)

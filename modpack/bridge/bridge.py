@@ -36,7 +36,8 @@ class Bridge(LoopProcess):
         self.timeout = float(cfg.bus.command_timeout)
         self.model = RobotModel(robot)
         backend = registry.followers.get(robot.bridge.backend)
-        self.follower: Follower = backend(robot, self.model)
+        self.follower: Follower = backend(robot, self.model, cfg.get("task"))
+        self._requests: list = []  # (key, message) from the bus, handled on the loop thread
         self._next_state = 0.0
         self._next_status = 0.0
 
@@ -45,12 +46,12 @@ class Bridge(LoopProcess):
         self.gates = {name: JointCommandGate(g, self.timeout) for name, g in self.model.groups.items()}
         self.base_gate = BaseCommandGate(robot.base, self.timeout) if robot.base is not None else None
         self.follower.start()
-        state = self.follower.read(time.monotonic())
-        self.setpoints = {name: s.position.copy() for name, s in state.groups.items()}
-        self.gripper_setpoints = {name: float(s.gripper[0]) for name, s in state.groups.items() if s.gripper.size}
-        self.base_setpoint = None if state.base_pose is None else state.base_pose.copy()
-        self.latest_state = state
+        self._start_from_measured()
+        state = self.latest_state
         bus = self.bus
+        self.follower_pubs = {key: bus.publisher(key, kind) for key, kind in self.follower.publishes.items()}
+        for key, kind in self.follower.accepts.items():
+            bus.subscribe(key, kind, self._request_callback(key))
         self.state_pubs = {name: bus.publisher(keys.state_stream(name), JointState) for name in self.model.groups}
         self.wrench_pubs = {name: bus.publisher(keys.wrench_stream(name), Wrench) for name in state.wrenches}
         self.base_pub = bus.publisher(keys.BASE_STATE, BaseState) if self.base_gate else None
@@ -63,6 +64,20 @@ class Bridge(LoopProcess):
         if self.base_gate is not None:
             bus.subscribe(keys.BASE_COMMAND, BaseCommand, self._on_base_command)
 
+    def _start_from_measured(self) -> None:
+        """Setpoints at the measured state: nothing moves until a command says so."""
+        state = self.follower.read(time.monotonic())
+        self.setpoints = {name: s.position.copy() for name, s in state.groups.items()}
+        self.gripper_setpoints = {name: float(s.gripper[0]) for name, s in state.groups.items() if s.gripper.size}
+        self.base_setpoint = None if state.base_pose is None else state.base_pose.copy()
+        self.latest_state = state
+
+    def _request_callback(self, key: str):
+        def on_request(msg) -> None:
+            self._requests.append((key, msg))  # list.append is atomic; step() drains it
+
+        return on_request
+
     def _joint_callback(self, gate: JointCommandGate):
         def on_command(msg: JointCommand) -> None:
             gate.offer(msg, time.monotonic())
@@ -74,6 +89,10 @@ class Bridge(LoopProcess):
         self.base_gate.offer(msg, pose, time.monotonic())
 
     def step(self, now: float) -> None:
+        while self._requests:
+            key, msg = self._requests.pop(0)
+            if self.follower.handle(key, msg):
+                self._start_from_measured()
         state = self.follower.read(now)
         self.latest_state = state
         for name, gate in self.gates.items():
@@ -91,6 +110,8 @@ class Bridge(LoopProcess):
             self.camera_pubs[image.camera].put(CameraFrame(capture_stamp=image.capture_stamp, image=image.image))
             if image.depth is not None and image.camera in self.depth_pubs:
                 self.depth_pubs[image.camera].put(DepthFrame(capture_stamp=image.capture_stamp, depth=image.depth))
+        for key, msg in self.follower.messages(now):
+            self.follower_pubs[key].put(msg)
         if now >= self._next_status:
             self.status_pub.put(BridgeStatus(report=json.dumps(self.report())))
             self._next_status = now + STATUS_PERIOD

@@ -39,11 +39,36 @@ class CameraImage:
 
 
 class Follower(ABC):
-    """A robot the bridge drives. Called from the bridge's loop only."""
+    """A robot the bridge drives. Called from the bridge's loop only.
 
-    def __init__(self, robot_cfg, model: RobotModel):
+    A simulated backend may publish streams of its own (`publishes`, filled by `messages`),
+    take requests from the bus (`accepts`, handed to `handle` on the loop thread) and ask
+    the supervisor for companion processes (`companions`, such as a camera renderer).
+    """
+
+    #: key -> message type of the streams `messages()` returns
+    publishes: dict = {}
+    #: key -> message type of the requests `handle()` takes
+    accepts: dict = {}
+
+    def __init__(self, robot_cfg, model: RobotModel, task_cfg=None):
         self.robot_cfg = robot_cfg
         self.model = model
+        self.task_cfg = task_cfg  # the composed `task` (a simulated world builds its scene); None without one
+
+    @classmethod
+    def companions(cls, cfg) -> list[tuple[str, str]]:
+        """(process name, "module:Class") of processes that must run beside the bridge."""
+        return []
+
+    def messages(self, now: float) -> list[tuple[str, object]]:
+        """(key, message) pairs to publish this tick."""
+        return []
+
+    def handle(self, key: str, msg) -> bool:
+        """Act on a request from the bus; True when the robot's state jumped (a reset), so the
+        bridge starts again from the measured state."""
+        return False
 
     @abstractmethod
     def start(self) -> None:

@@ -28,3 +28,6 @@ BASE_STATE = "state/base"
 BRIDGE_STATUS = "bridge/status"
 STATS_PREFIX = "@stats"
 ALIVE_PREFIX = "@alive"
+
+SIM_STATE = "sim/state"
+SIM_RESET = "sim/reset"

@@ -89,3 +89,26 @@ class BridgeStatus(Message):
     """What the bridge's safety layer did: JSON of per-stream hold flags and rejection counters."""
 
     report: str
+
+
+@message
+class SimState(Message):
+    """The physics state of a simulated world, for processes that draw or score it (the camera
+    renderer, the expert operator): the episode's seed (the task's `reset(seed)` rebuilds
+    everything else), MuJoCo's qpos, the mocap bodies' poses (n x 7: x, y, z, qw, qx, qy, qz)
+    and the task's report as JSON (scenario, success, object poses). `sim_time` is the
+    simulated time (s); `stamp` the monotonic time the state was read."""
+
+    seed: int
+    sim_time: float
+    qpos: np.ndarray
+    mocap: np.ndarray
+    task: str
+
+
+@message
+class SimReset(Message):
+    """Ask a simulated follower to start a new episode: the task is reset with this seed and
+    the robot put back at home (only simulated followers accept it)."""
+
+    seed: int

@@ -171,6 +171,7 @@ class TaskConfig:
     use_torque: bool = False  # include arm joint torques as policy inputs
     obs_rate_hz: float = 10.0  # Hz, head-camera rate the data is synchronised to; (0, 60]
     max_episode_s: float = 120.0  # s, an episode longer than this is cut; (0, 3600]
+    sim: Dict[str, Any] = field(default_factory=dict)  # the simulated scene's settings, typed by the task class's Params (modpack/tasks/<name>.py): object ranges, furniture sizes
 
 
 @dataclass

@@ -26,6 +26,8 @@ def plan_teleop(cfg) -> list[ProcessSpec]:
     specs: list[ProcessSpec] = []
     if not cfg.robot.bridge.remote:
         specs.append(ProcessSpec("bridge", BRIDGE_TARGET))
+        backend = registry.followers.get(cfg.robot.bridge.backend)
+        specs += [ProcessSpec(name, target) for name, target in backend.companions(cfg)]
     owned: set[str] = set()
     for name in enabled_modules(cfg):
         cls = registry.modules.get(name)

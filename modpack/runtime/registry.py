@@ -84,3 +84,4 @@ class Registry(Generic[T]):
 
 modules: Registry = Registry("module", "modpack.modules", builtin_package="modpack.modules")
 followers: Registry = Registry("follower backend", "modpack.followers")
+tasks: Registry = Registry("task", "modpack.tasks")

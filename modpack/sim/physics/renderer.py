@@ -1,0 +1,117 @@
+"""The camera renderer: a process beside the bridge that draws the simulated cameras.
+
+It builds the same scene as the MuJoCo follower, follows `sim/state` (the task's seed and
+the physics qpos) and renders each camera at its configured rate with MuJoCo's offscreen
+renderer (EGL on the CPU here; no shadows, no multisampling), publishing `camera/<name>`
+and, for an RGB-D camera, `camera/<name>/depth`. Each frame carries the capture stamp of
+the physics state it shows. Rendering here keeps the bridge's control loop free of it.
+"""
+
+from __future__ import annotations
+
+import modpack.sim.physics  # noqa: F401  (chooses the OpenGL backend before mujoco is imported)
+
+import mujoco
+import numpy as np
+
+from modpack.bus import keys
+from modpack.bus.messages import CameraFrame, DepthFrame, SimState
+from modpack.robots.model import RobotModel
+from modpack.runtime.process import LoopProcess
+from modpack.sim.physics.follower import build_task
+from modpack.sim.physics.scene import DEPTH_MAX_MM, SimScene
+
+
+def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
+    """Metres (float) to uint16 millimetres; beyond the sensor's range reads 0 (no return)."""
+    mm = np.rint(depth_m * 1000.0)
+    mm[(mm <= 0) | (mm > DEPTH_MAX_MM) | ~np.isfinite(mm)] = 0
+    return mm.astype(np.uint16)
+
+
+class CameraRenderer(LoopProcess):
+    kind = "renderer"
+    background = True  # bulk work: a waking control loop preempts it (runtime/process.py)
+
+    def __init__(self, cfg, bus, name, options=None):
+        super().__init__(cfg, bus, name, options)
+        self.cameras = dict(cfg.robot.cameras)
+        self.rate_hz = max(float(c.rate_hz) for c in self.cameras.values())
+        self.frames = 0
+        self.render_ms = 0.0
+
+    def setup(self) -> None:
+        task = build_task(self.cfg.get("task"))
+        self.scene = SimScene(self.cfg.robot, RobotModel(self.cfg.robot), task)
+        self.task = task
+        self.seed: int | None = None
+        m = self.scene.m
+        self.renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self.depth_renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        for c in self.cameras.values():
+            size = (int(c.height), int(c.width))
+            if size not in self.renderers:
+                self.renderers[size] = mujoco.Renderer(m, *size)
+            if c.depth and size not in self.depth_renderers:
+                r = mujoco.Renderer(m, *size)
+                r.enable_depth_rendering()
+                self.depth_renderers[size] = r
+        self.periods = {name: 1.0 / float(c.rate_hz) for name, c in self.cameras.items()}
+        self.next_frame = {name: 0.0 for name in self.cameras}
+        self.state_sub = self.bus.subscribe(keys.SIM_STATE, SimState)
+        self.rgb_pubs = {name: self.bus.publisher(keys.camera_stream(name), CameraFrame) for name in self.cameras}
+        self.depth_pubs = {name: self.bus.publisher(keys.depth_stream(name), DepthFrame)
+                           for name, c in self.cameras.items() if c.depth}
+        self._last_stamp = None
+
+    def _apply(self, state: SimState) -> None:
+        scene = self.scene
+        if state.seed != self.seed:
+            if self.task is not None:
+                self.task.reset(scene, state.seed)  # colours and fixed placements of this episode
+            self.seed = state.seed
+        d = scene.d
+        d.qpos[:] = state.qpos
+        if scene.m.nmocap and len(state.mocap):
+            d.mocap_pos[:] = state.mocap[:, :3]
+            d.mocap_quat[:] = state.mocap[:, 3:]
+        mujoco.mj_kinematics(scene.m, d)
+        mujoco.mj_camlight(scene.m, d)
+
+    def step(self, now: float) -> None:
+        state = self.state_sub.latest
+        if state is None or state.qpos.shape != (self.scene.m.nq,):
+            return
+        due = [n for n, t in self.next_frame.items() if now >= t]
+        if not due:
+            return
+        if state.stamp != self._last_stamp:
+            self._apply(state)
+            self._last_stamp = state.stamp
+        import time
+
+        for name in due:
+            self.next_frame[name] = max(self.next_frame[name] + self.periods[name], now)
+            c = self.cameras[name]
+            size = (int(c.height), int(c.width))
+            t0 = time.perf_counter()
+            r = self.renderers[size]
+            r.update_scene(self.scene.d, camera=self.scene.cameras[name])
+            image = r.render()
+            self.rgb_pubs[name].put(CameraFrame(capture_stamp=state.stamp, image=image))
+            if name in self.depth_pubs:
+                dr = self.depth_renderers[size]
+                dr.update_scene(self.scene.d, camera=self.scene.cameras[name])
+                self.depth_pubs[name].put(DepthFrame(capture_stamp=state.stamp, depth=depth_to_mm(dr.render())))
+            self.frames += 1
+            self.render_ms += 1000 * (time.perf_counter() - t0)
+
+    def status(self) -> str:
+        if self.seed is None:
+            return "waiting for sim/state"
+        mean = self.render_ms / self.frames if self.frames else 0.0
+        return f"{self.frames} frames, {mean:.1f} ms each"
+
+    def teardown(self) -> None:
+        for r in list(self.renderers.values()) + list(self.depth_renderers.values()):
+            r.close()

@@ -1,0 +1,117 @@
+"""What a simulated task is: objects added to the physics scene, a seeded reset, a success
+check, the privileged state an expert plans from, and the paper's scenario splits.
+
+A task is a config (`conf/task/<name>.yaml`, whose `sim:` block is typed by the task's
+`Params` dataclass) plus a class registered under the `modpack.tasks` entry point. Tasks
+stand on the simulated world (`modpack.sim.physics.scene.SimScene`); the world finds a
+task only through the registry.
+"""
+
+from __future__ import annotations
+
+import json
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+
+class TaskConfigError(ValueError):
+    """A task's `sim:` settings do not fit its schema (str() is the one line for the user)."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One evaluation condition (cloth: colour x basket side; box: target shelf)."""
+
+    values: tuple[tuple[str, str], ...]
+
+    def __getitem__(self, key: str) -> str:
+        return dict(self.values)[key]
+
+    @property
+    def label(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in self.values)
+
+    def as_dict(self) -> dict[str, str]:
+        return dict(self.values)
+
+
+def scenario(**values: str) -> Scenario:
+    return Scenario(tuple(values.items()))
+
+
+def scenario_for_seed(split: dict[Scenario, int], seed: int, shuffle_seed: int = 0) -> Scenario:
+    """The scenario of episode `seed` under a split table: every run of len(split) consecutive
+    seeds (the table's total) reproduces the table's counts exactly, in a fixed shuffled order."""
+    deck = [s for s, n in split.items() for _ in range(n)]
+    order = np.random.default_rng(shuffle_seed).permutation(len(deck))
+    return deck[int(order[seed % len(deck)])]
+
+
+def pose7(pos: np.ndarray, xmat: np.ndarray) -> list[float]:
+    """x, y, z, qw, qx, qy, qz of a body (for JSON)."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(np.asarray(xmat).reshape(3, 3)).as_quat()
+    return [float(v) for v in (*pos, w, x, y, z)]
+
+
+class SimTask(ABC):
+    name: ClassVar[str]
+    Params: ClassVar[type]  # dataclass of the task's `sim:` settings
+    #: scenario -> demonstrations and -> rollouts, as in the paper's appendix tables
+    demo_split: ClassVar[dict[Scenario, int]]
+    rollout_split: ClassVar[dict[Scenario, int]]
+
+    def __init__(self, task_cfg):
+        self.cfg = task_cfg
+        sim = task_cfg.get("sim") if task_cfg is not None else None
+        try:
+            merged = OmegaConf.merge(OmegaConf.structured(self.Params), sim or {})
+        except OmegaConfBaseException as err:
+            raise TaskConfigError(f"task.sim: {str(err).splitlines()[0]}") from None
+        self.params = OmegaConf.to_object(merged)
+        self.seed: int = 0
+        self.current: Scenario | None = None
+
+    # -- the world
+    @abstractmethod
+    def build(self, spec, scene) -> None:
+        """Add the task's bodies to the MjSpec (the robot is already in it)."""
+
+    @abstractmethod
+    def bind(self, scene) -> None:
+        """Look up ids in the compiled model."""
+
+    @abstractmethod
+    def place(self, scene, rng: np.random.Generator, which: Scenario) -> None:
+        """Put the objects of this scenario where the episode starts (qpos, mocap, colours)."""
+
+    def reset(self, scene, seed: int, split: str = "demo") -> Scenario:
+        """Robot at home, objects placed for episode `seed` (deterministic)."""
+        self.seed = int(seed)
+        self.current = scenario_for_seed(self.demo_split if split == "demo" else self.rollout_split, self.seed)
+        scene.home()
+        self.place(scene, np.random.default_rng(self.seed), self.current)
+        import mujoco
+
+        mujoco.mj_forward(scene.m, scene.d)
+        return self.current
+
+    # -- scoring and privileged state
+    @abstractmethod
+    def success(self, scene) -> bool:
+        """The task's success check on the current physics state."""
+
+    @abstractmethod
+    def objects(self, scene) -> dict[str, list[float]]:
+        """Privileged object poses (name -> x, y, z, qw, qx, qy, qz, world frame) for an expert."""
+
+    def report(self, scene) -> str:
+        return json.dumps({"task": self.name, "seed": self.seed,
+                           "scenario": self.current.as_dict() if self.current else {},
+                           "success": bool(self.success(scene)), "objects": self.objects(scene)})
