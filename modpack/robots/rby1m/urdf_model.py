@@ -32,10 +32,11 @@ from lxml import etree
 Vec3 = tuple[float, float, float]
 
 # Where the figures come from. "SDK" in a comment below means this file; the name after
-# it is the <link> or <joint> element the figure is read from.
+# it is the <link> or <joint> element the figure is read from. The file was last changed in
+# the SDK's 610870a8 (2025-10-10, arm inertias) and 4497de16 (2025-09-25, shoulder frames).
 SDK_MODEL = (
     "github.com/RainbowRobotics/rby1-sdk models/rby1m/urdf/model.urdf "
-    "(robot RBY1_M, commit 6fff91d88d25ef7998b4727275a5b49c8b665d12)"
+    "(robot RBY1_M, commit 38df3267e617d22644f6686e8a7e3c4eac3ce2ee)"
 )
 
 
@@ -118,13 +119,14 @@ TORSO_BODIES: tuple[Body, ...] = (
 
 # --- Arms: joints {side}_arm_0..6 move links link_{side}_arm_0..6 --------------------------
 # SDK joints right_arm_0..6 (the first hangs off link_torso_5): origin (m, rad), axis,
-# limit lower/upper (rad), velocity (rad/s), effort (N m). The left arm is derived from it by
-# `_mirrored`, which gives the SDK's left_arm_0..6 (whose shoulder height, 0.080073452 m, is
-# the same figure rounded).
+# limit lower/upper (rad), velocity (rad/s), effort (N m). The shoulder axis (right_arm_0) is
+# y tilted 20 deg about x, with link_right_arm_0 keeping link_torso_5's axes. The left arm is
+# derived from it by `_mirrored`, which gives the SDK's left_arm_0..6 (whose shoulder height,
+# 0.080073452 m, is the same figure rounded).
 RIGHT_ARM_JOINTS: tuple[JointSpec, ...] = (
-    JointSpec((0.0, -0.220, 0.080073451539), (-0.349065850, 0.0, 0.0), _Y,  # right_arm_0
+    JointSpec((0.0, -0.220, 0.080073451539), _ZERO, (0.0, 0.93969262, -0.34202014),  # right_arm_0
               -3.141592654, 3.141592654, 3.141592654, 70.0),
-    JointSpec(_ZERO, (0.349065850, 0.0, 0.0), _X, -3.141592654, 0.017453293, 3.141592654, 70.0),  # right_arm_1
+    JointSpec(_ZERO, _ZERO, _X, -3.141592654, 0.017453293, 3.141592654, 70.0),  # right_arm_1
     JointSpec(_ZERO, _ZERO, _Z, -3.141592654, 3.141592654, 3.141592654, 70.0),  # right_arm_2
     JointSpec((0.031, 0.0, -0.276), _ZERO, _Y, -2.617993878, 0.017453293, 3.141592654, 40.0),  # right_arm_3
     JointSpec((-0.031, 0.0, -0.256), _ZERO, _Z, -3.141592654, 3.141592654, 6.283185308, 10.0),  # right_arm_4
@@ -137,7 +139,7 @@ RIGHT_ARM_BODIES: tuple[Body, ...] = (
          (0.00230621, 0.00039024, -0.00000256, 0.00426418, 0.00000118, 0.00432156)),
     Body(2.27287031, (-0.00307855, -0.00124741, -0.01294324),  # link_right_arm_1
          (0.00388490, -0.00001477, 0.00011465, 0.00447034, -0.00010023, 0.00288341)),
-    Body(2.46909439, (0.00115434, -0.00196635, -0.16192524),  # link_right_arm_2
+    Body(2.46909439, (0.00115434, 0.00196635, -0.16192524),  # link_right_arm_2
          (0.00980269, 0.00005871, 0.00051888, 0.00924560, -0.00045932, 0.00329867)),
     Body(2.26099493, (-0.01603135, -0.00692891, -0.04549811),  # link_right_arm_3
          (0.00822606, 0.00027620, -0.00156570, 0.00844870, 0.00076157, 0.00236614)),
@@ -148,21 +150,22 @@ RIGHT_ARM_BODIES: tuple[Body, ...] = (
     Body(0.21137279, (0.00066810, -0.00031708, -0.09636043),  # link_right_arm_6
          (0.00013511, -0.00000242, -0.00000102, 0.00014453, 0.00000094, 0.00025431)),
 )
-# SDK links link_left_arm_0..6, as published (they are not exact mirrors of the right
-# arm's: links 1-3 and 5 of the left arm are lighter in the SDK model).
+# SDK links link_left_arm_0..6, as published. Each has its right-arm counterpart's mass and,
+# but for links 4 and 6, its mirrored COM; a few products of inertia are not mirrored (link 0:
+# ixz, iyz; link 1: ixy; link 2: ixy, iyz; link 6: ixy, ixz), so they are kept, not derived.
 LEFT_ARM_BODIES: tuple[Body, ...] = (
-    Body(1.26164242, (-0.00316662, -0.03437151, 0.00000242),  # link_left_arm_0
-         (0.00230624, -0.00039022, 0.00000269, 0.00426418, 0.00000108, 0.00432159)),
-    Body(1.88138658, (-0.00183470, 0.00040596, -0.01008733),  # link_left_arm_1
-         (0.00295838, -0.00001176, 0.00006949, 0.00355208, 0.00004467, 0.00230558)),
-    Body(2.35634437, (0.00066086, -0.00038583, -0.15742972),  # link_left_arm_2
-         (0.00842712, 0.00000247, 0.00036948, 0.00802311, -0.00006550, 0.00295678)),
-    Body(2.00905891, (-0.01565298, 0.00793126, -0.04997943),  # link_left_arm_3
-         (0.00756474, -0.00026771, -0.00155419, 0.00772758, -0.00084364, 0.00199754)),
+    Body(1.26164242, (-0.00316662, -0.03437181, -0.00000030),  # link_left_arm_0
+         (0.00230621, -0.00039024, 0.00000256, 0.00426418, 0.00000118, 0.00432156)),
+    Body(2.27287031, (-0.00307855, 0.00124741, -0.01294324),  # link_left_arm_1
+         (0.00388490, -0.00001477, 0.00011465, 0.00447034, 0.00010023, 0.00288341)),
+    Body(2.46909439, (0.00115434, -0.00196635, -0.16192524),  # link_left_arm_2
+         (0.00980269, 0.00005871, 0.00051888, 0.00924560, -0.00045932, 0.00329867)),
+    Body(2.26099493, (-0.01603135, 0.00692891, -0.04549811),  # link_left_arm_3
+         (0.00822606, -0.00027620, -0.00156570, 0.00844870, -0.00076157, 0.00236614)),
     Body(0.42508710, (0.00000011, 0.02696036, 0.06182110),  # link_left_arm_4
          (0.00082466, 0.0, 0.0, 0.00075398, 0.00025338, 0.00039794)),
-    Body(1.44264795, (0.00340082, 0.00576824, -0.02507309),  # link_left_arm_5
-         (0.00233577, 0.00003048, -0.00001191, 0.00232580, -0.00019491, 0.00138375)),
+    Body(1.59194395, (0.00318034, 0.00532264, -0.02809655),  # link_left_arm_5
+         (0.00256054, 0.00002344, -0.00001563, 0.00257233, -0.00021608, 0.00156092)),
     Body(0.21137279, (-0.00066810, 0.00031708, -0.09636043),  # link_left_arm_6
          (0.00013511, -0.00000242, 0.00000102, 0.00014453, -0.00000094, 0.00025431)),
 )
@@ -266,20 +269,25 @@ def _box(mass: float, size: Vec3) -> Body:
 
 
 def _mirrored(spec: JointSpec) -> JointSpec:
-    """`spec` reflected in the sagittal plane, keeping its axis.
+    """`spec` reflected in the sagittal plane.
 
-    Reflection turns a rotation about `axis` by q into one about -M axis by q. With the
-    axis kept, the mirrored joint's angle is s q, where s = +1 for an axis normal to the
-    plane (y) and -1 for one in it (x, z); the limits follow.
+    Reflection turns a rotation about `axis` by q into one about -M axis by q. An axis in
+    the plane (x, z), for which -M axis is -axis, is kept and the mirrored joint's angle is
+    -q, so the limits swap and change sign; any other axis (y, or the tilted shoulder axis)
+    becomes -M axis, with the angle and limits unchanged. Either way this is how the SDK
+    writes its left-arm joints.
     """
     axis = np.array(spec.axis)
-    s = float(-(_MIRROR @ axis) @ axis)
-    if not np.allclose(-_MIRROR @ axis, s * axis):
-        raise ValueError(f"axis {spec.axis} is neither in nor normal to the sagittal plane")
+    reflected = -_MIRROR @ axis
+    if np.allclose(reflected, -axis):
+        s, mirrored_axis = -1.0, spec.axis
+    else:
+        s, mirrored_axis = 1.0, tuple(float(a) + 0.0 for a in reflected)  # + 0.0: no "-0.0"
     x, y, z = spec.xyz
     roll, pitch, yaw = spec.rpy
-    lower, upper = sorted((s * spec.lower + 0.0, s * spec.upper + 0.0))  # + 0.0: no "-0.0"
-    return replace(spec, xyz=(x, 0.0 - y, z), rpy=(0.0 - roll, pitch, 0.0 - yaw), lower=lower, upper=upper)
+    lower, upper = sorted((s * spec.lower + 0.0, s * spec.upper + 0.0))
+    return replace(spec, xyz=(x, 0.0 - y, z), rpy=(0.0 - roll, pitch, 0.0 - yaw), axis=mirrored_axis,
+                   lower=lower, upper=upper)
 
 
 def _check(name: str, body: Body) -> None:
