@@ -5,7 +5,7 @@
     <inertial>
       <origin xyz="0.0 -0.1545857340284853 0.05626460582886664" rpy="0.0 -0.0 0.0"/>
       <mass value="0.20230686331724915"/>
-      <inertia ixx="0.001486324002772261" ixy="0.0" ixz="0.0" iyy="0.00022904215207704632" iyz="0.00046097079514885344" izz="0.0013277693544714853"/>
+      <inertia ixx="0.001486324002772261" ixy="0.0" ixz="0.0" iyy="0.00022904215207333585" iyz="0.0004609707951444315" izz="0.0013277693544751956"/>
     </inertial>
     <visual name="link_torso_5_printed">
       <geometry>
@@ -18,7 +18,7 @@
       <geometry>
         <box size="0.0285 0.0465 0.034"/>
       </geometry>
-      <origin xyz="0.0 -0.22 0.080073451539" rpy="-3.141592653589793 1.2217304767948967 -1.5707963267948966"/>
+      <origin xyz="0.0 -0.22 0.080073451539" rpy="-3.141592653589793 1.2217304792523407 -1.5707963267948966"/>
       <material name="servo"/>
     </visual>
   </link>
@@ -174,14 +174,14 @@
   <joint name="right_arm_0" type="revolute">
     <parent link="link_torso_5"/>
     <child link="link_right_arm_0"/>
-    <origin xyz="0.0 -0.22 0.080073451539" rpy="-0.34906585 -0.0 0.0"/>
-    <axis xyz="0.0 1.0 0.0"/>
+    <origin xyz="0.0 -0.22 0.080073451539" rpy="0.0 -0.0 0.0"/>
+    <axis xyz="0.0 0.939692621762824 -0.3420201406416154"/>
     <limit effort="4.1" velocity="3.141592654" lower="-3.141592654" upper="3.141592654"/>
   </joint>
   <joint name="right_arm_1" type="revolute">
     <parent link="link_right_arm_0"/>
     <child link="link_right_arm_1"/>
-    <origin xyz="0.0 0.0 0.0" rpy="0.34906585 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
     <axis xyz="1.0 0.0 0.0"/>
     <limit effort="4.1" velocity="3.141592654" lower="-3.141592654" upper="0.017453293"/>
   </joint>
