@@ -96,7 +96,8 @@ class SimState(Message):
     """The physics state of a simulated world, for processes that draw or score it (the camera
     renderer, the expert operator): the episode's seed (the task's `reset(seed)` rebuilds
     everything else), MuJoCo's qpos, the mocap bodies' poses (n x 7: x, y, z, qw, qx, qy, qz)
-    and the task's report as JSON (scenario, success, object poses). `sim_time` is the
+    and the task's report as JSON (scenario, success, object poses; sent ten times a second,
+    "" in the messages between). `sim_time` is the
     simulated time (s); `stamp` the monotonic time the state was read."""
 
     seed: int

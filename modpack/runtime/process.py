@@ -53,6 +53,10 @@ class LoopProcess:
     #: main thread, and the threads it starts, run at BACKGROUND_NICE under SCHED_BATCH, so a
     #: waking control loop preempts them; the bus's receiving threads keep their priority.
     background: ClassVar[bool] = False
+    #: The scheduling class of background work: "batch" (a fair share of the CPU, never
+    #: preempting on wake-up) or "idle" (only CPU time nothing else wants: for work that may
+    #: fall behind, such as drawing simulated cameras, which would otherwise delay the bridge).
+    background_policy: ClassVar[str] = "batch"
 
     def __init__(self, cfg: DictConfig, bus: Bus, name: str, options: dict | None = None):
         self.cfg = cfg
@@ -92,12 +96,12 @@ class _StopFlag:
         self.stop = True
 
 
-def _yield_cpu() -> None:
-    """BACKGROUND_NICE and SCHED_BATCH for this thread and every thread it starts from now on
-    (Linux: per thread; no privilege needed)."""
+def _yield_cpu(policy: str = "batch") -> None:
+    """BACKGROUND_NICE and SCHED_BATCH (or SCHED_IDLE) for this thread and every thread it
+    starts from now on (Linux: per thread; no privilege needed)."""
     try:
         os.nice(BACKGROUND_NICE)
-        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+        os.sched_setscheduler(0, os.SCHED_IDLE if policy == "idle" else os.SCHED_BATCH, os.sched_param(0))
     except (OSError, AttributeError):
         pass
 
@@ -168,7 +172,7 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
         if loop.background:
             # after setup: the bus's receiving threads exist and keep their priority (a starved
             # one drops messages); this thread and those it starts from now on (zarr's) yield
-            _yield_cpu()
+            _yield_cpu(loop.background_policy)
         _check_no_torch(loop)
         pacer = RatePacer(loop.rate_hz)
         try:

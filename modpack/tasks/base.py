@@ -54,10 +54,11 @@ def scenario_for_seed(split: dict[Scenario, int], seed: int, shuffle_seed: int =
 
 def pose7(pos: np.ndarray, xmat: np.ndarray) -> list[float]:
     """x, y, z, qw, qx, qy, qz of a body (for JSON)."""
-    from scipy.spatial.transform import Rotation
+    import mujoco
 
-    x, y, z, w = Rotation.from_matrix(np.asarray(xmat).reshape(3, 3)).as_quat()
-    return [float(v) for v in (*pos, w, x, y, z)]
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(xmat, float).reshape(9))
+    return [float(v) for v in (*pos, *quat)]
 
 
 class SimTask(ABC):

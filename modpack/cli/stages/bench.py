@@ -180,6 +180,64 @@ def register(app: typer.Typer) -> None:
                 table.add_row(key, ", ".join(value) if isinstance(value, list) else str(value))
             console.print(table)
 
+    @bench_app.command("sim")
+    def sim(
+        seconds: float = typer.Option(20.0, min=5.0, max=600, help="Seconds of each teleop-stack run (cameras on, then off)."),
+        robot: str = typer.Option("arx5", help="Robot of the stack runs (arx5 runs cloth, rby1m runs box)."),
+    ) -> None:
+        """The MuJoCo simulation: physics ticks and steps per second, render milliseconds per
+        frame of every camera, flex cloth against the proxy, and the teleop stack (bridge,
+        camera renderer, scripted operator) with cameras on and off in one run: the bridge's
+        rate and period-error p99, the renderer's frame rate and the real-time factor."""
+        from modpack.sim.physics import bench as sim_bench
+
+        task = dict(sim_bench.SCENES)[robot] if robot in dict(sim_bench.SCENES) else None
+        if task is None:
+            raise fail(f"bench sim: --robot must be one of {', '.join(dict(sim_bench.SCENES))}")
+        with console.status("physics rates"):
+            physics = sim_bench.physics_rates()
+        table = Table(title="physics (MuJoCo follower, task scene)", title_justify="left")
+        for col in ("scene", "nq", "bodies", "bridge ticks/s", "mj_step/s"):
+            table.add_column(col, justify="left" if col == "scene" else "right")
+        for r in physics:
+            table.add_row(r["scene"], str(r["nq"]), str(r["nbody"]), f"{r['ticks_per_s']:.0f}", f"{r['steps_per_s']:.0f}")
+        console.print(table)
+        with console.status("rendering every camera"):
+            renders = sim_bench.render_times()
+        table = Table(title="render, ms per frame (EGL on the CPU, one thread)", title_justify="left")
+        for col in ("robot", "camera", "size", "depth", "ms"):
+            table.add_column(col, justify="left" if col in ("robot", "camera") else "right")
+        for r in renders:
+            table.add_row(r["robot"], r["camera"], r["size"], "yes" if r["depth"] else "-", f"{r['ms']:.1f}")
+        console.print(table)
+        with console.status("cloth models"):
+            cloth = sim_bench.cloth_models()
+        table = Table(title="cloth: flex against the proxy", title_justify="left")
+        table.add_column("model")
+        table.add_column("steps/s", justify="right")
+        for r in cloth:
+            table.add_row(r["model"], f"{r['steps_per_s']:.0f}")
+        console.print(table)
+        runs = []
+        for cameras in (True, False):
+            with console.status(f"teleop stack, {robot} {task}, cameras {'on' if cameras else 'off'}, {seconds:g} s"):
+                try:
+                    runs.append(sim_bench.stack_run(robot, task, seconds, cameras))
+                except RuntimeError as err:
+                    raise fail(f"bench sim: {err}", code=1) from None
+        table = Table(title=f"teleop stack ({robot} {task}, scripted operator, 320x240 cameras)", title_justify="left")
+        for col in ("cameras", "bridge Hz", "bridge p50 ms", "bridge p99 ms", "renderer Hz", "real-time factor"):
+            table.add_column(col, justify="left" if col == "cameras" else "right")
+        for r in runs:
+            b = r["bridge"]
+            table.add_row("on" if r["cameras"] else "off", f"{b['rate_hz']:.0f}", f"{b['p50']:.3f}", f"{b['p99']:.3f}",
+                          f"{r['renderer']['rate_hz']:.1f}" if "renderer" in r else "-",
+                          f"{r['real_time_factor']:.3f}" if "real_time_factor" in r else "-")
+        console.print(table)
+        on, off = runs
+        console.print(f"bridge period-error p99, cameras on / off: "
+                      f"{sim_bench.ratio(on['bridge']['p99'], off['bridge']['p99']):.2f}x (target <= 1.2x)")
+
     @bench_app.command("record")
     def record(
         seconds: float = typer.Option(60.0, min=5.0, max=3600, help="Seconds of recording (one episode)."),

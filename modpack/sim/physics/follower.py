@@ -23,6 +23,8 @@ from modpack.sim.physics.scene import SimScene
 
 RENDERER_TARGET = "modpack.sim.physics.renderer:CameraRenderer"
 STATE_RATE_FACTOR = 2.0  # sim/state is published at this multiple of the fastest camera's rate
+TASK_REPORT_PERIOD = 0.1  # s between task reports (success, object poses) inside sim/state; "" in between
+MAX_CATCH_UP = 10  # physics steps one tick may take to catch up with the wall clock after a late tick
 
 
 def wrap(angle: float) -> float:
@@ -57,18 +59,8 @@ class MujocoFollower(Follower):
         rates = [float(c.rate_hz) for c in self.robot_cfg.cameras.values()]
         self.state_period = 1.0 / (STATE_RATE_FACTOR * max(rates)) if rates else None
         self._next_state = 0.0
+        self._next_report = 0.0
         self._gravity = self.m.opt.gravity.copy()
-        self._subtree = {}  # group -> bodies downstream of its F/T sensor
-        for name, g in self.scene.groups.items():
-            if g.gripper_body is not None:
-                self._subtree[name] = [b for b in range(self.m.nbody) if self._descends(b, g.gripper_body)]
-
-    def _descends(self, body: int, ancestor: int) -> bool:
-        while body > 0:
-            if body == ancestor:
-                return True
-            body = int(self.m.body_parentid[body])
-        return False
 
     def _reset(self, seed: int) -> None:
         self.seed = int(seed)
@@ -76,11 +68,15 @@ class MujocoFollower(Follower):
             self.task.reset(self.scene, self.seed)
         else:
             self.scene.home()
-        self.sim_time0 = self.d.time
+        self._clock = None  # (wall, sim) time pair the simulation is locked to; set on the next read
+        self.dropped_steps = 0  # physics steps skipped because the loop fell more than MAX_CATCH_UP behind
 
     # -- state
     def read(self, now: float) -> FollowerState:
         d = self.d
+        self._now = now
+        if self._clock is None:
+            self._clock = (now, d.time)
         groups = {}
         for name, g in self.scene.groups.items():
             grip = np.array([self.scene.gripper_opening(name)]) if g.fingers_qpos.size else np.zeros(0)
@@ -99,26 +95,27 @@ class MujocoFollower(Follower):
         """The contact wrench on the gripper (force N, torque N m about the sensor), in the group's
         root frame: the F/T reading with the gripper's own weight taken out, as a tared sensor."""
         g = self.scene.groups[name]
-        d, m = self.d, self.m
+        d = self.d
         site_rot = d.site_xmat[g.ft_site].reshape(3, 3)
-        site_pos = d.site_xpos[g.ft_site]
         force = site_rot @ d.sensordata[g.force_adr:g.force_adr + 3]  # world frame, parent on child
         torque = site_rot @ d.sensordata[g.torque_adr:g.torque_adr + 3]
-        bodies = self._subtree[name]
-        mass = m.body_mass[bodies]
-        weight = mass.sum() * self._gravity
-        com = (d.xipos[bodies] * mass[:, None]).sum(0) / max(mass.sum(), 1e-9)
+        weight = self.m.body_subtreemass[g.gripper_body] * self._gravity
+        lever = d.subtree_com[g.gripper_body] - d.site_xpos[g.ft_site]
         contact_force = -force - weight
-        contact_torque = -torque - np.cross(com - site_pos, weight)
+        contact_torque = -torque - np.array([lever[1] * weight[2] - lever[2] * weight[1],
+                                             lever[2] * weight[0] - lever[0] * weight[2],
+                                             lever[0] * weight[1] - lever[1] * weight[0]])
         root_rot = d.xmat[g.root_body].reshape(3, 3)
         return np.concatenate([root_rot.T @ contact_force, root_rot.T @ contact_torque])
 
     # -- motion
     def write(self, joint_setpoints, gripper_setpoints, base_setpoint, dt: float) -> None:
         d = self.d
+        steps = self._steps_due()
+        interval = steps * self.m.opt.timestep  # simulated time until the next write: the setpoints' own velocity is per this
         for name, q in joint_setpoints.items():
             g = self.scene.groups[name]
-            d.ctrl[g.velocity_actuators] = (q - d.ctrl[g.actuators]) / dt  # the setpoints' own velocity
+            d.ctrl[g.velocity_actuators] = (q - d.ctrl[g.actuators]) / interval
             d.ctrl[g.actuators] = q
         for name, opening in gripper_setpoints.items():
             g = self.scene.groups[name]
@@ -130,10 +127,22 @@ class MujocoFollower(Follower):
             target[2] = yaw + wrap(target[2] - yaw)  # the yaw servo turns the short way
             previous = d.ctrl[self.scene.base_actuators].copy()
             previous[2] = target[2] - wrap(target[2] - previous[2])
-            d.ctrl[self.scene.base_velocity_actuators] = (target - previous) / dt
+            d.ctrl[self.scene.base_velocity_actuators] = (target - previous) / interval
             d.ctrl[self.scene.base_actuators] = target
-        for _ in range(max(1, int(round(dt / self.m.opt.timestep)))):
+        for _ in range(steps):
             mujoco.mj_step(self.m, d)
+
+    def _steps_due(self) -> int:
+        """Physics steps that bring simulated time to the wall clock: one a tick when the loop
+        keeps its rate, more after a late tick (real time, not loop time), at least one."""
+        wall0, sim0 = self._clock
+        behind = (self._now - wall0) - (self.d.time - sim0)
+        steps = int(round(behind / self.m.opt.timestep))
+        if steps > MAX_CATCH_UP:
+            self.dropped_steps += steps - MAX_CATCH_UP
+            self._clock = (wall0 + (steps - MAX_CATCH_UP) * self.m.opt.timestep, sim0)
+            steps = MAX_CATCH_UP
+        return max(steps, 1)
 
     # -- companions
     def messages(self, now: float) -> list[tuple[str, object]]:
@@ -141,14 +150,17 @@ class MujocoFollower(Follower):
             return []
         self._next_state = max(self._next_state + self.state_period, now)
         mocap = np.concatenate([self.d.mocap_pos, self.d.mocap_quat], axis=1) if self.m.nmocap else np.zeros((0, 7))
-        report = self.task.report(self.scene) if self.task is not None else "{}"
+        report = ""
+        if self.task is not None and now >= self._next_report:
+            report = self.task.report(self.scene)
+            self._next_report = max(self._next_report + TASK_REPORT_PERIOD, now)
         return [(keys.SIM_STATE, SimState(seed=self.seed, sim_time=float(self.d.time), qpos=self.d.qpos.copy(),
                                           mocap=mocap, task=report, stamp=time.monotonic()))]
 
     def handle(self, key: str, msg) -> bool:
         if key == keys.SIM_RESET:
             self._reset(int(msg.seed))
-            self._next_state = 0.0
+            self._next_state = self._next_report = 0.0
             return True
         return False
 

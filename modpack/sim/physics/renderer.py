@@ -9,6 +9,9 @@ the physics state it shows. Rendering here keeps the bridge's control loop free 
 
 from __future__ import annotations
 
+import os
+import time
+
 import modpack.sim.physics  # noqa: F401  (chooses the OpenGL backend before mujoco is imported)
 
 import mujoco
@@ -19,7 +22,13 @@ from modpack.bus.messages import CameraFrame, DepthFrame, SimState
 from modpack.robots.model import RobotModel
 from modpack.runtime.process import LoopProcess
 from modpack.sim.physics.follower import build_task
+from modpack.sim.physics.offscreen import OffscreenRenderer
 from modpack.sim.physics.scene import DEPTH_MAX_MM, SimScene
+
+# Mesa's software rasteriser (llvmpipe) otherwise starts a drawing thread per core, at the
+# priority of the process that made the context: those would compete with the bridge.
+# Drawn on the renderer's own (background) thread instead.
+os.environ.setdefault("LP_NUM_THREADS", "0")
 
 
 def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
@@ -32,6 +41,7 @@ def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
 class CameraRenderer(LoopProcess):
     kind = "renderer"
     background = True  # bulk work: a waking control loop preempts it (runtime/process.py)
+    background_policy = "idle"  # frames may come late; the bridge's ticks may not
 
     def __init__(self, cfg, bus, name, options=None):
         super().__init__(cfg, bus, name, options)
@@ -45,17 +55,11 @@ class CameraRenderer(LoopProcess):
         self.scene = SimScene(self.cfg.robot, RobotModel(self.cfg.robot), task)
         self.task = task
         self.seed: int | None = None
-        m = self.scene.m
-        self.renderers: dict[tuple[int, int], mujoco.Renderer] = {}
-        self.depth_renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self.renderers: dict[tuple[int, int], OffscreenRenderer] = {}
         for c in self.cameras.values():
             size = (int(c.height), int(c.width))
             if size not in self.renderers:
-                self.renderers[size] = mujoco.Renderer(m, *size)
-            if c.depth and size not in self.depth_renderers:
-                r = mujoco.Renderer(m, *size)
-                r.enable_depth_rendering()
-                self.depth_renderers[size] = r
+                self.renderers[size] = OffscreenRenderer(self.scene.m, *size)
         self.periods = {name: 1.0 / float(c.rate_hz) for name, c in self.cameras.items()}
         self.next_frame = {name: 0.0 for name in self.cameras}
         self.state_sub = self.bus.subscribe(keys.SIM_STATE, SimState)
@@ -88,21 +92,15 @@ class CameraRenderer(LoopProcess):
         if state.stamp != self._last_stamp:
             self._apply(state)
             self._last_stamp = state.stamp
-        import time
-
         for name in due:
             self.next_frame[name] = max(self.next_frame[name] + self.periods[name], now)
             c = self.cameras[name]
-            size = (int(c.height), int(c.width))
             t0 = time.perf_counter()
-            r = self.renderers[size]
-            r.update_scene(self.scene.d, camera=self.scene.cameras[name])
-            image = r.render()
+            image, depth = self.renderers[(int(c.height), int(c.width))].render(
+                self.scene.d, self.scene.cameras[name], depth=name in self.depth_pubs)
             self.rgb_pubs[name].put(CameraFrame(capture_stamp=state.stamp, image=image))
-            if name in self.depth_pubs:
-                dr = self.depth_renderers[size]
-                dr.update_scene(self.scene.d, camera=self.scene.cameras[name])
-                self.depth_pubs[name].put(DepthFrame(capture_stamp=state.stamp, depth=depth_to_mm(dr.render())))
+            if depth is not None:
+                self.depth_pubs[name].put(DepthFrame(capture_stamp=state.stamp, depth=depth_to_mm(depth)))
             self.frames += 1
             self.render_ms += 1000 * (time.perf_counter() - t0)
 
@@ -113,5 +111,5 @@ class CameraRenderer(LoopProcess):
         return f"{self.frames} frames, {mean:.1f} ms each"
 
     def teardown(self) -> None:
-        for r in list(self.renderers.values()) + list(self.depth_renderers.values()):
+        for r in self.renderers.values():
             r.close()

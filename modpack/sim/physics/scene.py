@@ -63,13 +63,15 @@ class SimScene:
         spec.option.impratio = 10.0  # stiffer friction: grasped objects do not creep out of the fingers
         spec.visual.quality.shadowsize = 0  # no shadows, no multisampling: fast CPU rendering
         spec.visual.quality.offsamples = 0
+        spec.visual.quality.numslices = 12  # coarser capsules and spheres: half the drawing time, same look at 320x240
+        spec.visual.quality.numstacks = 6
         spec.visual.map.znear = 0.01
         spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
         spec.visual.headlight.diffuse = [0.4, 0.4, 0.4]
         spec.visual.rgba.haze = [0.75, 0.8, 0.85, 1]
         spec.visual.global_.offwidth = max([c.width for c in robot_cfg.cameras.values()] + [640])
         spec.visual.global_.offheight = max([c.height for c in robot_cfg.cameras.values()] + [480])
-        spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[10, 10, 0.1],
+        spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[8, 8, 4],  # (grid spacing 4 m: few quads to draw)
                                 rgba=[0.55, 0.52, 0.48, 1], contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
         spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
                          rgb1=[0.78, 0.84, 0.9], rgb2=[0.45, 0.5, 0.55], width=64, height=64)
