@@ -11,14 +11,21 @@ TORCH_INDEX ?=
 
 .PHONY: install system-deps demo test test-fast bench clean
 
-# Debian packages the browser tests need (headless Chromium for the phone page). Installed
-# when run as root; otherwise say what is missing (the browser tests then skip).
+# Debian packages the tests need: headless Chromium for the phone page, and Mesa's EGL with
+# its software rasteriser for MuJoCo's offscreen camera rendering (no GPU or display needed).
+# Installed when run as root; otherwise say what is missing (those tests then fail or skip).
+GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri
 system-deps:
 	@if command -v chromium >/dev/null 2>&1; then :; \
 	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then \
 		echo "installing chromium (browser tests)"; \
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
 	else echo "note: the browser tests need Debian's chromium: sudo apt-get install chromium"; fi
+	@if ldconfig -p 2>/dev/null | grep -q libEGL_mesa.so; then :; \
+	elif [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then \
+		echo "installing $(GL_PACKAGES) (MuJoCo offscreen rendering)"; \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(GL_PACKAGES) >/dev/null; \
+	else echo "note: simulated cameras need Mesa's EGL: sudo apt-get install $(GL_PACKAGES)"; fi
 
 $(STAMP): pyproject.toml
 	@command -v $(PY) >/dev/null || { echo "modpack needs $(PY) on PATH"; exit 1; }
