@@ -149,3 +149,13 @@ def test_wrist_wrench_reads_an_external_push_in_the_root_frame():
     push = f.read(0).wrenches["left_arm"]
     root = f.d.xmat[g.root_body].reshape(3, 3)
     np.testing.assert_allclose(root @ push[:3], [0, 0, 10.0], atol=0.3)
+
+
+def test_a_typo_in_a_task_sim_block_is_one_config_line():
+    from modpack.config.compose import ConfigError
+
+    with pytest.raises(ConfigError, match="shelf_hieghts"):
+        compose(["task=box", "+task.sim.shelf_hieghts=3"])
+    with pytest.raises(ConfigError, match="cloth_mass"):
+        compose(["task=cloth", "+task.sim.cloth_mass=abc"])
+    assert compose(["task=box", "+task.sim.box_mass=2.0"]).task.sim.box_mass == 2.0

@@ -76,6 +76,20 @@ def check_choice(where: str, value, choices) -> None:
         _fail(where, f"{value!r} is not one of {', '.join(map(str, choices))}")
 
 
+def _check_task_sim(task) -> None:
+    """A task's `sim:` block against its class's Params (a typo or a wrong type: one line)."""
+    from modpack.runtime import registry
+
+    if task.name not in registry.tasks.names():
+        return
+    from modpack.tasks.base import TaskConfigError
+
+    try:
+        registry.tasks.get(task.name)(task)
+    except TaskConfigError as err:
+        _fail(f"task={task.name}", str(err))
+
+
 def validate(cfg: DictConfig) -> None:
     _validate_robot(cfg.robot)
     for where, table in RANGES.items():
@@ -101,6 +115,8 @@ def validate(cfg: DictConfig) -> None:
     if cfg.get("record") is not None:
         check_choice("record.image_codec", cfg.record.image_codec, ("jpeg", "jpegxl", "png"))
         check_choice("record.unattended_outcome", cfg.record.unattended_outcome, ("success", "failure"))
+    if cfg.get("task") is not None and cfg.task.get("sim"):
+        _check_task_sim(cfg.task)
     if cfg.operator.kind not in ("scripted", "hardware"):
         _fail("operator.kind", f"'{cfg.operator.kind}' is not one of scripted, hardware")
     if cfg.operator.kind == "scripted" and cfg.operator.scripted is None:

@@ -74,7 +74,9 @@ class SimTask(ABC):
         try:
             merged = OmegaConf.merge(OmegaConf.structured(self.Params), sim or {})
         except OmegaConfBaseException as err:
-            raise TaskConfigError(f"task.sim: {str(err).splitlines()[0]}") from None
+            key = getattr(err, "full_key", None)
+            where = f"task.sim.{key}" if key else "task.sim"
+            raise TaskConfigError(f"{where}: {str(err).splitlines()[0]}") from None
         self.params = OmegaConf.to_object(merged)
         self.seed: int = 0
         self.current: Scenario | None = None
