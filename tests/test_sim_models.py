@@ -159,3 +159,49 @@ def test_a_typo_in_a_task_sim_block_is_one_config_line():
     with pytest.raises(ConfigError, match="cloth_mass"):
         compose(["task=cloth", "+task.sim.cloth_mass=abc"])
     assert compose(["task=box", "+task.sim.box_mass=2.0"]).task.sim.box_mass == 2.0
+
+
+def test_a_closed_gripper_holds_the_cloth_by_friction_while_the_arm_moves():
+    """The cloth's fold between the open fingers, the fingers close, the arm swings: the cloth
+    goes with the gripper (friction holds it); with the fingers left open it falls."""
+    for close, expect_held in ((True, True), (False, False)):
+        scene = make_scene("arx5", "cloth")
+        task, m, d = scene.task, scene.m, scene.d
+        task.reset(scene, 0)
+        g = scene.groups["right_arm"]
+        d.ctrl[g.finger_actuators] = 0.044  # wide open
+        d.qpos[g.fingers_qpos] = 0.044
+        mujoco.mj_forward(m, d)
+        site = m.site("right_arm/ee").id
+        grip_rot = d.xmat[g.gripper_body].reshape(3, 3)
+        closing = grip_rot @ np.asarray(m.jnt_axis[m.joint("right_arm/finger_a").id])
+        centre = d.site_xpos[site] - grip_rot @ (scene.layout.tool_axes["right_arm"] * 0.025)
+        # the fold's x axis (0.07 m) along the closing direction, its centre between the fingers
+        x = closing / np.linalg.norm(closing)
+        z = np.cross(x, [0, 1.0, 0]) if abs(x[1]) < 0.9 else np.cross(x, [1.0, 0, 0])
+        z /= np.linalg.norm(z)
+        R = np.column_stack([x, np.cross(z, x), z])
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, R.reshape(9))
+        d.qpos[task.cloth_qpos:task.cloth_qpos + 7] = [*centre, *quat]
+        d.qvel[:] = 0
+        cloth_bodies = [b for b in range(m.nbody) if m.body(b).name.startswith("cloth")]
+        m.body_gravcomp[cloth_bodies] = 1.0  # float while the fingers close
+        if close:
+            d.ctrl[g.finger_actuators] = 0.0
+        for _ in range(250):
+            mujoco.mj_step(m, d)
+        m.body_gravcomp[cloth_bodies] = 0.0
+
+        def in_gripper_frame() -> np.ndarray:
+            rot = d.xmat[g.gripper_body].reshape(3, 3)
+            return rot.T @ (d.xpos[task.cloth_body] - d.xpos[g.gripper_body])
+
+        before = in_gripper_frame()
+        start = d.ctrl[g.actuators].copy()
+        for k in range(750):  # swing the shoulder 0.4 rad in 1.5 s: the gripper moves about 20 cm
+            d.ctrl[g.actuators[1]] = start[1] + 0.4 * min(1.0, k / 500)
+            mujoco.mj_step(m, d)
+        drift = np.linalg.norm(in_gripper_frame() - before)
+        held = bool(drift < 0.02 and d.xpos[task.cloth_body][2] > 0.9)
+        assert held is expect_held, (close, drift, d.xpos[task.cloth_body])
