@@ -69,6 +69,14 @@ def episode_names(dataset: Path) -> list[str]:
     return sorted(p.name for p in dataset.iterdir() if p.is_dir() and EPISODE_RE.match(p.name))
 
 
+def episode_number(name: str) -> int:
+    """The number in an episode's name (episode_000012 -> 12)."""
+    match = EPISODE_RE.match(name)
+    if match is None:
+        raise LayoutError(f"'{name}' is not an episode name")
+    return int(match.group(1))
+
+
 def next_episode_name(dataset: Path) -> str:
     names = episode_names(dataset)
     last = int(EPISODE_RE.match(names[-1]).group(1)) if names else 0

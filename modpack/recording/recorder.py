@@ -21,6 +21,7 @@ from modpack.recording import layout
 from modpack.recording.messages import (CONTROL_STREAM, EPISODE_STREAM, STATUS_STREAM, WRITER_PREFIX,
                                         EpisodeEvent, RecordControl, RecorderStatus, WriterStatus)
 from modpack.recording.metadata import episode_metadata
+from modpack.recording.sim_episodes import SimEpisodes
 from modpack.runtime.process import FatalError, LoopProcess
 
 STATUS_PERIOD = 0.25  # s between status reports
@@ -87,6 +88,7 @@ class Recorder(LoopProcess):
         bus.watch_processes(self._on_alive)
         self.event_pub = bus.publisher(EPISODE_STREAM, EpisodeEvent)
         self.status_pub = bus.publisher(STATUS_STREAM, RecorderStatus)
+        self.sim = SimEpisodes.attach(self.cfg, bus)  # a simulated task: seeded resets, success as outcome
         self._ready_at = time.monotonic() + float(self.rcfg.settle_time)
 
     def _on_writer(self, msg: WriterStatus) -> None:
@@ -121,7 +123,8 @@ class Recorder(LoopProcess):
                 self._quit, self.done_reason = True, "write error"
                 self._stop(now, self.outcome, "write error")
             elif self.unattended and now - self.started >= self.episode_length:
-                self._stop(now, str(self.rcfg.unattended_outcome), "duration reached")
+                judged = self.sim.outcome() if self.sim is not None else None
+                self._stop(now, judged or str(self.rcfg.unattended_outcome), "duration reached")
             elif now - self.started >= self.max_episode_s:
                 self._stop(now, None, "task.max_episode_s reached")
         if self.state in ("recording", "closing") and now >= self._next_send:
@@ -169,6 +172,10 @@ class Recorder(LoopProcess):
             self._quit, self.done_reason = True, "disk space low"
             return
         self.episode = layout.next_episode_name(self.dataset)
+        if self.sim is not None and not self.sim.ready(layout.episode_number(self.episode)):
+            self.message = f"resetting the simulated world for {self.episode}"
+            self._start_when_ready = True  # tried again each tick until sim/state shows the new seed
+            return
         try:
             self.path = layout.create_episode(self.dataset, self.episode,
                                               episode_metadata(self.cfg, self.stream_names, self.writer_names))
@@ -239,7 +246,7 @@ class Recorder(LoopProcess):
         attrs = {"state": "closed" if not missing else "incomplete", "outcome": self.outcome,
                  "stopped_by": self.stop_reason, "duration_s": round(duration, 4),
                  "ended_wall": time.time(), "health": health, "write_errors": errors,
-                 "missing_writers": missing}
+                 "missing_writers": missing, **(self.sim.attrs() if self.sim is not None else {})}
         committed = False
         try:
             layout.release_space(self.path)  # room for the metadata and the marker, even on a full disk

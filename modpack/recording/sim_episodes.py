@@ -1,0 +1,71 @@
+"""Episodes in a simulated world: each one starts from a fresh seeded reset of the task, and
+an unattended episode's outcome is the task's own success check.
+
+Only where the follower accepts `sim/reset` (the MuJoCo follower) and a task is configured;
+a real robot is never reset from here. Before an episode opens, the recorder asks for a reset
+with the episode's number as the seed and waits until `sim/state` shows that seed, so no row
+of the episode comes from the previous one's world.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import Optional
+
+from modpack.bus import keys
+from modpack.bus.messages import SimReset, SimState
+from modpack.runtime import registry
+
+RESET_RETRY = 1.0  # s between reset requests while sim/state does not show the new seed
+
+
+class SimEpisodes:
+    def __init__(self, bus):
+        self.reset_pub = bus.publisher(keys.SIM_RESET, SimReset)
+        bus.subscribe(keys.SIM_STATE, SimState, self._on_state)
+        self.seed_seen: Optional[int] = None
+        self.report: Optional[dict] = None  # the task's last report for the current seed
+        self.pending: Optional[int] = None
+        self._asked_at = 0.0
+
+    @classmethod
+    def attach(cls, cfg, bus) -> Optional["SimEpisodes"]:
+        if cfg.get("task") is None or cfg.robot.bridge.remote:
+            return None
+        backend = registry.followers.get(cfg.robot.bridge.backend)
+        if keys.SIM_RESET not in getattr(backend, "accepts", {}):
+            return None
+        return cls(bus)
+
+    def _on_state(self, msg: SimState) -> None:
+        if msg.seed != self.seed_seen:
+            self.seed_seen, self.report = int(msg.seed), None
+        if msg.task:
+            try:
+                self.report = json.loads(msg.task)
+            except ValueError:
+                pass
+
+    def ready(self, seed: int) -> bool:
+        """True once the world shows episode `seed`; asks for it (again, now and then) until then."""
+        if self.seed_seen == seed and self.report is not None:
+            self.pending = None
+            return True
+        now = time.monotonic()
+        if self.pending != seed or now - self._asked_at > RESET_RETRY:
+            self.pending, self._asked_at = seed, now
+            self.reset_pub.put(SimReset(seed=seed))
+        return False
+
+    def outcome(self) -> Optional[str]:
+        """success or failure by the task's check, or None without a report."""
+        if self.report is None or "success" not in self.report:
+            return None
+        return "success" if self.report["success"] else "failure"
+
+    def attrs(self) -> dict:
+        if self.report is None:
+            return {}
+        return {"sim": {"seed": self.report.get("seed"), "scenario": self.report.get("scenario"),
+                        "success": self.report.get("success")}}
