@@ -81,6 +81,9 @@ def recorder_specs(cfg, streams: list[StreamSpec] | None = None) -> list[Process
     grace = float(cfg.record.close_timeout) + 5.0
     specs = [ProcessSpec(name, WRITER_TARGET, {"streams": [[s.name, s.message] for s in specs]}, stop_grace=grace)
              for name, specs in assignment.items()]
+    from modpack.recording.sim_episodes import SimEpisodes
+
     specs.append(ProcessSpec("recorder", RECORDER_TARGET, {
-        "writers": list(assignment), "streams": [s.name for s in streams]}, stop_grace=grace))
+        "writers": list(assignment), "streams": [s.name for s in streams],
+        "sim_resets": SimEpisodes.wanted(cfg)}, stop_grace=grace))
     return specs

@@ -88,7 +88,8 @@ class Recorder(LoopProcess):
         bus.watch_processes(self._on_alive)
         self.event_pub = bus.publisher(EPISODE_STREAM, EpisodeEvent)
         self.status_pub = bus.publisher(STATUS_STREAM, RecorderStatus)
-        self.sim = SimEpisodes.attach(self.cfg, bus)  # a simulated task: seeded resets, success as outcome
+        # a simulated task: seeded resets, success as outcome (the plan says whether the world has one)
+        self.sim = SimEpisodes(bus) if self.options.get("sim_resets") else None
         self._ready_at = time.monotonic() + float(self.rcfg.settle_time)
 
     def _on_writer(self, msg: WriterStatus) -> None:

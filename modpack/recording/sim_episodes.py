@@ -29,14 +29,14 @@ class SimEpisodes:
         self.pending: Optional[int] = None
         self._asked_at = 0.0
 
-    @classmethod
-    def attach(cls, cfg, bus) -> Optional["SimEpisodes"]:
+    @staticmethod
+    def wanted(cfg) -> bool:
+        """A task in a world whose follower takes `sim/reset` (decided where the plan is made,
+        so the recorder's process never imports a follower backend)."""
         if cfg.get("task") is None or cfg.robot.bridge.remote:
-            return None
+            return False
         backend = registry.followers.get(cfg.robot.bridge.backend)
-        if keys.SIM_RESET not in getattr(backend, "accepts", {}):
-            return None
-        return cls(bus)
+        return keys.SIM_RESET in getattr(backend, "accepts", {})
 
     def _on_state(self, msg: SimState) -> None:
         if msg.seed != self.seed_seen:
