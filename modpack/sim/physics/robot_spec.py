@@ -280,11 +280,10 @@ class RobotSpecBuilder:
         q = pin.neutral(model)
         q[group.q_index] = group.home
         M = pin.crba(model, data, q)
-        for jname, vi in zip(group.joint_names, group.v_index):
+        for i, (jname, vi) in enumerate(zip(group.joint_names, group.v_index)):
             inertia = float(M[vi, vi]) + ARMATURE
             kp, kv = _servo_gains(inertia, SERVO_HZ)
             jid = model.getJointId(jname)
-            i = group.joint_names.index(jname)
             name = f"{prefix}{jname}/servo"
             _add_servo(spec, name, f"{prefix}{jname}", kp, kv, float(group.lower[i]), float(group.upper[i]),
                        float(model.effortLimit[model.joints[jid].idx_v]))
@@ -347,8 +346,7 @@ class RobotSpecBuilder:
             layout.fingers.append(jname)
             layout.finger_actuators.append(name)
         layout.gripper_body = wrist.name
-        if group_wrench := self.cfg.groups[group.name].wrench_sensor:
-            del group_wrench
+        if self.cfg.groups[group.name].wrench_sensor:
             spec.add_sensor(name=f"{group.name}/force", type=mujoco.mjtSensor.mjSENS_FORCE,
                             objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{group.name}/ft")
             spec.add_sensor(name=f"{group.name}/torque", type=mujoco.mjtSensor.mjSENS_TORQUE,

@@ -106,7 +106,7 @@ class SimScene:
                 gripper = spec.body(layout.gripper_body)
                 closing = np.asarray(spec.joint(layout.fingers[0]).axis, float)
                 up = np.cross(axis, closing)
-                if up[2] < 0 and mount != "base":
+                if up[2] < 0:  # (in the gripper's frame: see the note on the wrist cameras)
                     up = -up
                 body = gripper
                 pos = -axis * WRIST_CAMERA_BACK + up * WRIST_CAMERA_UP

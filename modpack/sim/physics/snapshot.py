@@ -24,9 +24,10 @@ def snapshot(cfg, seed: int = 0, look_down: float = 0.0) -> dict[str, np.ndarray
     if look_down and head in scene.groups:
         g = scene.groups[head]
         mujoco.mj_forward(scene.m, scene.d)
-        pitch = _last_pitch_joint(scene, head, next(c for c, v in cfg.robot.cameras.items() if v.mount == head))
-        axis = scene.d.xaxis[int(np.flatnonzero(scene.m.jnt_qposadr == g.qpos[pitch])[0])]
-        forward = -scene.d.cam_xmat[scene.cameras[next(c for c, v in cfg.robot.cameras.items() if v.mount == head)]].reshape(3, 3)[:, 2]
+        camera = next(c for c, v in cfg.robot.cameras.items() if v.mount == head)
+        forward = -scene.d.cam_xmat[scene.cameras[camera]].reshape(3, 3)[:, 2]
+        pitch = _last_pitch_joint(scene, head, forward)
+        axis = scene.d.xaxis[_joint_id(scene, g.qpos[pitch])]
         sign = -1.0 if np.cross(axis, forward)[2] > 0 else 1.0  # the sense that turns the view down
         scene.d.qpos[g.qpos[pitch]] += sign * look_down
         scene.d.ctrl[g.actuators[pitch]] = scene.d.qpos[g.qpos[pitch]]  # and the servo holds it there
@@ -40,14 +41,16 @@ def snapshot(cfg, seed: int = 0, look_down: float = 0.0) -> dict[str, np.ndarray
     return frames
 
 
-def _last_pitch_joint(scene: SimScene, group: str, camera: str) -> int:
+def _joint_id(scene: SimScene, qpos_adr: int) -> int:
+    return int(np.flatnonzero(scene.m.jnt_qposadr == qpos_adr)[0])
+
+
+def _last_pitch_joint(scene: SimScene, group: str, forward: np.ndarray) -> int:
     """Index (in the group) of its last joint whose axis is horizontal and across the camera's
-    view (turning it tilts the view up or down)."""
-    m, g = scene.m, scene.groups[group]
-    forward = -scene.d.cam_xmat[scene.cameras[camera]].reshape(3, 3)[:, 2]
+    view direction `forward` (turning it tilts the view up or down)."""
+    g = scene.groups[group]
     for i in reversed(range(len(g.qpos))):
-        jid = int(np.flatnonzero(m.jnt_qposadr == g.qpos[i])[0])
-        axis = scene.d.xaxis[jid]
+        axis = scene.d.xaxis[_joint_id(scene, g.qpos[i])]
         if abs(axis[2]) < 0.5 and abs(axis @ forward) < 0.5:
             return i
     return len(g.qpos) - 1
