@@ -11,4 +11,4 @@ shared_memory: true
 shm_pool_mb: 64
 shm_threshold: 65536
 command_timeout: 0.1
-ready_timeout: 30.0
+ready_timeout: 60.0   # s a process may take to set up once its turn comes (a loaded PC is slow to start); (0, 600]

@@ -238,7 +238,7 @@ class BusConfig:
     shm_pool_mb: int = 64  # MiB, shared-memory pool per publishing process; [4, 4096]
     shm_threshold: int = 65536  # bytes, payloads at least this large go through shared memory; [1024, 1e9]
     command_timeout: float = 0.1  # s, a command older than this makes the robot hold; (0, 5]
-    ready_timeout: float = 30.0  # s, how long the supervisor waits for every process to be ready; (0, 600]
+    ready_timeout: float = 60.0  # s, how long the supervisor waits for each process to set up once its turn comes; (0, 600]
 
 
 # --------------------------------------------------------------------------- real time

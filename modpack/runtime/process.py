@@ -28,6 +28,7 @@ from modpack.runtime.realtime import Realtime
 
 STATS_PERIOD = 0.5  # s between ProcessStats messages
 READY = b"ready"  # what a worker sends the supervisor when its setup is done
+SETUP = b"setup"  # what the supervisor sends a worker when its turn to set up has come
 BACKGROUND_NICE = 0  # nice of background work (SCHED_BATCH alone: a fair share, but no preempting a loop on wake-up)
 ORPHAN_GRACE = 20.0  # s an orphaned worker gets for its teardown (torque off, files closed) before it exits
 
@@ -86,6 +87,10 @@ def import_target(path: str) -> type[LoopProcess]:
     for part in attr.split("."):
         obj = getattr(obj, part)
     return obj
+
+
+class _NotStarted(Exception):
+    """The run ended before this worker's turn to set up."""
 
 
 class _StopFlag:
@@ -164,7 +169,10 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
     try:
         bus = Bus(bus_settings, name)
         stats_pub = bus.publisher(f"{STATS_PREFIX}/{name}", ProcessStats)
-        loop = import_target(target)(cfg, bus, name, options)
+        loop_class = import_target(target)
+        if not _wait_for_turn(ready_conn, flag):
+            raise _NotStarted  # stopped (or the supervisor died) before its turn: nothing to tear down
+        loop = loop_class(cfg, bus, name, options)
         if loop.realtime:
             requests = loop.realtime_requests = Realtime.from_config(cfg.get("realtime"))
             requests.open()
@@ -187,6 +195,8 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
                 _publish_stats(stats_pub, loop, pacer, bus, now)
                 next_stats = now + STATS_PERIOD
                 _check_no_torch(loop)
+    except _NotStarted:
+        pass
     except FatalError as err:
         error_queue.put((name, str(err)))
         code = 1
@@ -210,6 +220,20 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
                 time.sleep(0.1)  # let the final stats leave before the session closes
             bus.close()
     raise SystemExit(code)
+
+
+def _wait_for_turn(conn, flag: "_StopFlag") -> bool:
+    """Every worker is spawned at once and imports its code in parallel with the others (most
+    of a start-up), but the setups run one at a time, in the supervisor's order, as when the
+    processes started one after another: a module sets up while the bridge already runs.
+    False when the run stopped, or the supervisor died, before this worker's turn."""
+    while not flag.stop:
+        try:
+            if conn.poll(0.1):
+                return conn.recv_bytes() == SETUP
+        except (EOFError, OSError):  # the supervisor is gone
+            return False
+    return False
 
 
 def _check_no_torch(loop: LoopProcess) -> None:

@@ -21,7 +21,7 @@ from modpack.bus import Bus, BusSettings
 from modpack.bus.keys import BRIDGE_STATUS, STATS_PREFIX
 from modpack.bus.messages import BridgeStatus, ProcessStats
 from modpack.runtime.ports import free_tcp_port
-from modpack.runtime.process import READY, run_worker
+from modpack.runtime.process import READY, SETUP, run_worker
 
 POLL = 0.1  # s between health checks
 STOP_GRACE = 5.0  # s a process gets to stop after SIGTERM before it is killed
@@ -136,10 +136,13 @@ class Supervisor:
                          self._stop_reason or "finished", time.monotonic() - self.started_at)
 
     def _start_all(self, cfg_yaml: str, settings: BusSettings, ready_timeout: float) -> bool:
+        """Spawn every process at once (their imports overlap), then let each set up in turn and
+        wait until it is ready before the next one's turn: the order is the specs' order, the
+        bridge first. A process's ready_timeout counts from its turn."""
         for spec in self.specs:
             # Readiness comes through a pipe, not an Event: an Event's lock held by a supervisor
             # that dies (SIGKILL) would block the child's set() forever.
-            ready, ready_child = self.ctx.Pipe(duplex=False)
+            ready, ready_child = self.ctx.Pipe(duplex=True)
             proc = self.ctx.Process(
                 target=run_worker, name=f"modpack-{spec.name}",
                 args=(spec.name, spec.target, cfg_yaml, settings, spec.options, ready_child, self.errors, os.getpid()),
@@ -148,6 +151,11 @@ class Supervisor:
             ready_child.close()
             self.processes[spec.name] = proc
             self.ready[spec.name] = ready
+        for spec in self.specs:
+            try:
+                self.ready[spec.name].send_bytes(SETUP)
+            except OSError:  # it already exited: _wait_ready says how
+                pass
             if not self._wait_ready(spec.name, ready_timeout):
                 return False
         return True

@@ -36,7 +36,7 @@ from modpack.robots.model import RobotModel, RobotModelError
 from modpack.runtime.process import FatalError
 
 STATUS_PERIOD = 0.5  # s between head/status reports
-SCRIPTED_START_TIMEOUT = 30.0  # s for the scripted headset to listen
+SCRIPTED_START_TIMEOUT = 30.0  # s for the scripted headset to listen, at least (bus.ready_timeout if longer)
 
 
 class HeadModule(Module):
@@ -149,7 +149,8 @@ class HeadModule(Module):
                             args=(spec, self.body, self.child_stats, ready, self.child_stop), daemon=True)
         child.start()
         self.child = child  # only a started child is joined at teardown
-        deadline = time.monotonic() + SCRIPTED_START_TIMEOUT
+        start_timeout = max(SCRIPTED_START_TIMEOUT, float(self.cfg.bus.ready_timeout))
+        deadline = time.monotonic() + start_timeout
         while True:
             try:
                 error = ready.get(timeout=0.2)
@@ -158,7 +159,7 @@ class HeadModule(Module):
                 if not self.child.is_alive():
                     raise FatalError(f"the scripted headset exited during start-up (code {self.child.exitcode})") from None
                 if time.monotonic() > deadline:
-                    raise FatalError(f"the scripted headset did not start within {SCRIPTED_START_TIMEOUT:.0f} s") from None
+                    raise FatalError(f"the scripted headset did not start within {start_timeout:.0f} s") from None
         if error:
             raise FatalError(error)
         self.headset_ip = host
