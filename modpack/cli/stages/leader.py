@@ -15,7 +15,7 @@ from rich.table import Table
 
 from modpack.cli.common import console, err_console, fail
 from modpack.config import ConfigError, compose
-from modpack.leader import LeaderGenerationError, generate, spec_from_config, spec_from_urdf, write_leader_arm
+from modpack.leader.errors import LeaderGenerationError  # the rest of modpack.leader (seconds of imports) loads when used
 from modpack.paths import leader_arms_dir
 
 leader_app = typer.Typer(
@@ -63,6 +63,8 @@ def generate_command(
     own, overrides = split_arguments(list(args or []))
     started = time.perf_counter()
     with _one_line_errors():
+        from modpack.leader import generate, spec_from_config, spec_from_urdf, write_leader_arm
+
         if "urdf" in own:
             if any(_key(o) in ("robot", "leader_arm") for o in overrides):
                 raise LeaderGenerationError("give either robot=/leader_arm= or urdf=..., not both")
