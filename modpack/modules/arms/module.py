@@ -154,7 +154,10 @@ class ArmsModule(Module):
         for arm in self.arms:
             driver, m, ctl, reading = self.drivers[arm], self.mappings[arm], self.controllers[arm], readings[arm]
             q_l, qd_l = m.leader_q(reading.position), m.leader_qd(reading.velocity)
-            wrench = self._wrench(arm, now)
+            # Force feedback only once the follower tracks this leader: before that (waiting,
+            # ramping) the follower's contact force comes from its own ramp, not from the
+            # leader, and pushing the leader with it moves the pose the ramp is heading for.
+            wrench = self._wrench(arm, now) if self.phase == "tracking" else None
             current = ctl.step(q_l, qd_l, dt, wrench)
             actuated = ctl.limits.actuated
             driver.write_currents(m.servo_current(current)[actuated])
