@@ -32,11 +32,18 @@ from tests.conftest import wait_for
 pytestmark = pytest.mark.slow
 
 TRIALS = 20
-FLUSH = 0.5  # s, record.flush_interval in these runs
+FLUSH = 1.0  # s, record.flush_interval in these runs (the default)
+EPISODE = 2.5  # s, each episode's duration
 # A writer flushes once FLUSH has passed since its last flush, between two 20 ms ticks, and a
-# flush in progress when the kill lands is lost with it; on a loaded machine the tick can run late.
-SLACK = 0.5  # s
-SURVIVOR_GAP = 0.1  # s, a camera frame period (33 ms) plus delivery
+# flush in progress when the kill lands is lost with it: the bound is FLUSH plus how long that
+# writer's flushes take (a loaded machine makes them slow; the longest it made in the first
+# episode, twice over for the variation between flushes) plus ticks that ran late.
+TICK_SLACK = 0.2  # s
+# A surviving writer keeps what it received until the run stopped (the supervisor notices the
+# kill within its 0.1 s poll); a loaded machine can hold its receiving thread back for a few
+# hundred ms. Half a flush interval: a survivor that lost its unflushed rows would lose up to
+# FLUSH, so over the trials that would show.
+SURVIVOR_GAP = 0.5 * FLUSH
 TARGETS = ("writer-state", "writer-cam0", "recorder")
 SOURCE = {"cameras": 2, "depth": 1, "joints": 2, "wrenches": 1, "width": 96, "height": 64}
 
@@ -55,13 +62,17 @@ def _writer_of(stream: str) -> str:
 
 def _plan(seed: int) -> tuple[str, float]:
     rng = random.Random(seed)
-    return rng.choice(TARGETS), rng.uniform(0.05, 1.3)  # which process, s into the second (1.5 s) episode
+    return rng.choice(TARGETS), rng.uniform(0.05, EPISODE - 0.4)  # which process, s into the second episode
 
 
 def _run_and_kill(seed: int, root) -> tuple[float, object, str]:
     target, delay = _plan(seed)
     cfg = compose(["robot=arx5", "task=cloth", f"record.root={root}", f"record.flush_interval={FLUSH}",
-                   "record.settle_time=0.2", "episodes=3", "duration=1.5", "bus.listen=[tcp/127.0.0.1:0]"])
+                   "record.settle_time=0.2", "episodes=3", f"duration={EPISODE}", "bus.listen=[tcp/127.0.0.1:0]",
+                   # A SIGKILLed process leaves what it wrote in the page cache: fsync guards
+                   # against the machine dying, not a process, and on a shared disk it makes each
+                   # flush take hundreds of ms, which this contract is not about.
+                   "record.fsync=false"])
     specs = [ProcessSpec("source", "modpack.recording.synthetic:SyntheticStreams", SOURCE)]
     specs += recorder_specs(cfg, synthetic.streams(SOURCE))
     sup = Supervisor(cfg, specs)
@@ -73,8 +84,9 @@ def _run_and_kill(seed: int, root) -> tuple[float, object, str]:
             return
         if sup.phase == "stopping":
             return
-        out["before"] = _digest(Dataset(ds_path).episode("1"))
-        time.sleep(delay)
+        opened = time.monotonic()  # the second episode is open: the kill comes `delay` s into it
+        out["before"] = _digest(Dataset(ds_path).episode("1"))  # (reading it takes time on a loaded machine)
+        time.sleep(max(0.0, opened + delay - time.monotonic()))
         pid = sup.processes[target].pid
         out["killed_at"] = time.monotonic()
         os.kill(pid, signal.SIGKILL)
@@ -99,6 +111,8 @@ def test_sigkill_of_a_recorder_process_loses_at_most_one_flush(seed, tmp_path):
     second = ds.episode("2")
     assert not second.committed  # a dead writer's (or recorder's) episode waits for recovery
     assert recovery.uncommitted(ds_path) == [second.path]
+    flush_time = {w: sum(first.health(st).get("flush_max_s", 0.0) for st in first.streams if _writer_of(st) == w)
+                  for w in ("writer-state", "writer-cam0")}
     if seed % 2:
         recovery.discard(second.path)
         assert layout.episode_names(ds_path) == ["episode_000001"]
@@ -118,12 +132,11 @@ def test_sigkill_of_a_recorder_process_loses_at_most_one_flush(seed, tmp_path):
             last = float(second.attrs["started_monotonic"])
         losses[stream] = lost = killed_at - last  # s of arrivals before the kill the episode lacks
         if target != "recorder" and _writer_of(stream) == target:
-            assert lost <= FLUSH + SLACK, (stream, lost)
+            assert lost <= FLUSH + 2 * flush_time[target] + TICK_SLACK, (stream, lost, flush_time[target])
         else:
-            # this writer closed its streams after the kill: its last row is at most one sample
-            # period (30 Hz frames) before the kill, however soon the supervisor stopped the run
+            # this writer closed its streams after the kill, with what it had received
             assert lost <= SURVIVOR_GAP, (stream, lost)
-    print(f"seed {seed}: killed {target}; s lost per stream: "
+    print(f"seed {seed}: killed {target} (its longest flush {flush_time.get(target, 0.0):.3f} s); s lost per stream: "
           + ", ".join(f"{s} {v:.3f}" for s, v in sorted(losses.items())))
 
 

@@ -78,6 +78,8 @@ class StreamWriter:
         self._opened = time.monotonic()
         self.error: Optional[str] = None
         self.flush_seconds = 0.0  # s of CPU-side wall time spent in flush (capacity figure)
+        self.flushes = 0  # flushes that wrote rows
+        self.longest_flush = 0.0  # s, the longest of them: a killed writer can lose this much beyond the interval
 
     # -- rows in
     def add(self, msg: Message, recv: float) -> None:
@@ -150,7 +152,10 @@ class StreamWriter:
             self.error = f"{self.stream}: {type(err).__name__}: {err}"
             raise StreamWriteError(self.error) from None
         finally:
-            self.flush_seconds += time.perf_counter() - started
+            took = time.perf_counter() - started
+            self.flush_seconds += took
+            self.flushes += 1
+            self.longest_flush = max(self.longest_flush, took)
         return len(rows)
 
     def _reserve_rows(self, n: int) -> None:
@@ -184,6 +189,8 @@ class StreamWriter:
         finally:
             summary = self.health.summary()
             summary["flush_s"] = round(self.flush_seconds, 4)  # wall time spent writing this stream
+            summary["flushes"] = self.flushes
+            summary["flush_max_s"] = round(self.longest_flush, 4)
             if self.error:
                 summary["error"] = self.error
         if self.group is not None:
