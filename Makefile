@@ -9,7 +9,7 @@ STAMP    := $(VENV)/.installed
 TORCH    := torch==2.13.0
 TORCH_INDEX ?=
 
-.PHONY: install system-deps demo test test-fast bench clean
+.PHONY: install system-deps demo test test-loaded test-fast bench clean
 
 # Debian packages the tests need: headless Chromium for the phone page, and Mesa's EGL with
 # its software rasteriser for MuJoCo's offscreen camera rendering (no GPU or display needed).
@@ -42,6 +42,14 @@ demo: install
 
 test: install system-deps
 	$(BIN)/python -m pytest -q
+
+# The suite with one CPU-bound process beside it (a shared CI host), RUNS times; stops at the
+# first failing run. make test-loaded RUNS=5
+RUNS ?= 1
+test-loaded: install system-deps
+	@$(BIN)/python -c "while True: pass" & hog=$$!; trap "kill $$hog" EXIT; \
+	for i in $$(seq 1 $(RUNS)); do echo "test-loaded: run $$i of $(RUNS), one CPU-bound process beside it"; \
+		$(BIN)/python -m pytest -q -p no:cacheprovider || exit 1; done
 
 test-fast: install
 	$(BIN)/python -m pytest -q -m "not slow"
