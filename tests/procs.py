@@ -64,6 +64,22 @@ class SlowStart(LoopProcess):
         pass
 
 
+class LogsItsSetup(LoopProcess):
+    """Appends "<name> setup <start> <end> spawned <t>" (monotonic s) to options["log"]; its
+    setup takes options["seconds"]. `spawned` is when the process began importing this class."""
+
+    def setup(self) -> None:
+        start = time.monotonic()
+        time.sleep(float(self.options.get("seconds", 0.0)))
+        with open(self.options["log"], "a") as f:
+            f.write(f"{self.name} setup {start} {time.monotonic()} spawned {IMPORTED_AT}\n")
+
+    def step(self, now: float) -> None:
+        pass
+
+
+IMPORTED_AT = time.monotonic()  # when this worker imported its code
+
 
 class ImportsTorch(LoopProcess):
     """A control process that (wrongly) imports torch."""

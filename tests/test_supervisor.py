@@ -43,6 +43,21 @@ def test_runs_for_duration_and_collects_stats(port):
     assert '"test/ticks"' in report.stats["listener"].streams
 
 
+def test_processes_import_at_once_and_set_up_one_after_another(port, tmp_path):
+    log = tmp_path / "setups.txt"
+    specs = [ProcessSpec(name, "tests.procs:LogsItsSetup", {"log": str(log), "seconds": 1.5}) for name in ("a", "b", "c")]
+    report = Supervisor(_cfg(port), specs).run(duration=0.5)
+    assert report.ok, report.failures
+    rows = [line.split() for line in log.read_text().splitlines()]
+    assert [r[0] for r in rows] == ["a", "b", "c"]  # the specs' order
+    start, end, spawned = ([float(r[i]) for r in rows] for i in (2, 3, 5))
+    assert start[1] >= end[0] and start[2] >= end[1]  # one setup at a time: each waits for the last to be ready
+    # but the last one was spawned and imported its code while the others set up (one after
+    # another, it would have been spawned once the second was ready)
+    assert spawned[2] < end[1]
+    assert report.startup is not None and report.startup >= 4.5
+
+
 def test_killed_process_stops_everything_and_is_named(port):
     killed = {}
 
@@ -75,6 +90,7 @@ def test_not_ready_times_out(port):
     report = sup.run(duration=5.0)
     assert report.failures[0].process == "slow"
     assert "not ready after 2 s" in report.failures[0].reason
+    assert report.startup is None  # never all ready
     assert _all_stopped(sup)
 
 

@@ -107,7 +107,9 @@ def live_view(sup: Supervisor) -> Group:
 
 def summary(report: RunReport) -> Group:
     parts = [
-        Text(f"stopped: {report.stopped_by} after {report.elapsed:.1f} s", style="bold"),
+        Text(f"stopped: {report.stopped_by} after {report.elapsed:.1f} s"
+             + (f" (start-up: every process ready in {report.startup:.1f} s)" if report.startup is not None else ""),
+             style="bold"),
         process_table(report.stats, "processes (whole run)"),
         stream_table(report.stats, final=True, title="streams (whole run)"),
     ]

@@ -47,7 +47,8 @@ class RunReport:
     failures: list[Failure]
     bridge: dict
     stopped_by: str
-    elapsed: float
+    elapsed: float  # s from the moment every process was ready (or start-up ended) to the stop
+    startup: Optional[float] = None  # s from the first spawn until every process was ready; None: never
 
     @property
     def ok(self) -> bool:
@@ -80,6 +81,7 @@ class Supervisor:
         self.failures: list[Failure] = []
         self.started_at = time.monotonic()
         self.phase = "starting"
+        self.startup: Optional[float] = None  # s until every process was ready (set when they are)
         self._stop_reason: Optional[str] = None
         self.bus: Optional[Bus] = None  # the supervisor's own bus connection, while it runs (for on_tick)
 
@@ -119,9 +121,11 @@ class Supervisor:
             bus.subscribe(BRIDGE_STATUS, BridgeStatus, self._on_bridge_status)
             bus.watch_processes(self._on_liveliness)
             cfg_yaml = OmegaConf.to_yaml(self.cfg, resolve=True)
+            spawned = time.monotonic()
             if self._start_all(cfg_yaml, child_settings, float(bus_cfg.ready_timeout)):
                 self.phase = "running"
                 self.started_at = time.monotonic()
+                self.startup = self.started_at - spawned
                 self._monitor(duration)
         finally:
             self.phase = "stopping"
@@ -133,7 +137,7 @@ class Supervisor:
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
         return RunReport(dict(self.stats), list(self.failures), dict(self.bridge_report),
-                         self._stop_reason or "finished", time.monotonic() - self.started_at)
+                         self._stop_reason or "finished", time.monotonic() - self.started_at, self.startup)
 
     def _start_all(self, cfg_yaml: str, settings: BusSettings, ready_timeout: float) -> bool:
         """Spawn every process at once (their imports overlap), then let each set up in turn and
