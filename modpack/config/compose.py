@@ -8,7 +8,7 @@ and exits 2.
 from __future__ import annotations
 
 import re
-from typing import Iterable, Sequence
+from typing import Iterable, Optional, Sequence
 
 from hydra import compose as hydra_compose
 from hydra import initialize_config_dir
@@ -31,7 +31,11 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
     """Compose `conf/<config_name>.yaml` with Hydra overrides, then validate it."""
     register_schemas()
     overrides = _drop_null_groups(list(overrides))
-    if not _names_group(overrides, "leader_arm"):
+    fast_arm = None if _names_group(overrides, "leader_arm") else _default_leader_arm(overrides, config_name)
+    if fast_arm:
+        overrides.append(f"leader_arm={fast_arm}")
+        cfg = _compose(overrides, config_name)
+    elif not _names_group(overrides, "leader_arm"):
         # First pass: which leader arm does the robot default to? (leader_arm.* overrides
         # cannot apply before one is selected.)
         first = [o for o in overrides if not re.match(r"^[+~]{0,2}leader_arm\.", o)]
@@ -56,6 +60,34 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
         raise ConfigError(_omegaconf_line(err)) from None
     validate(cfg)
     return cfg
+
+
+def _default_leader_arm(overrides: list[str], config_name: str) -> Optional[str]:
+    """The robot's default_leader_arm read straight from conf/robot/<robot>.yaml, which saves
+    composing the whole config twice (a second of Hydra per command). None when anything is
+    unusual (no robot, an override of the key or of the robot group's package, a file that
+    does not say): then the first composition pass finds it, or says what is wrong."""
+    robot = None
+    for o in overrides:
+        if re.match(r"^[+~]{0,2}robot(@|\.default_leader_arm\b)", o) or re.match(r"^[+~]{1,2}robot\b", o):
+            return None
+        match = re.match(r"^robot=([A-Za-z0-9_]+)$", o)
+        if match:
+            robot = match.group(1)
+    if robot is None:
+        try:
+            defaults = OmegaConf.load(conf_dir() / f"{config_name}.yaml").get("defaults", [])
+        except (OSError, OmegaConfBaseException):
+            return None
+        robot = next((d.get("robot") for d in defaults if isinstance(d, DictConfig) and "robot" in d), None)
+        if not isinstance(robot, str):
+            return None
+    path = conf_dir() / "robot" / f"{robot}.yaml"
+    try:
+        arm = OmegaConf.load(path).get("default_leader_arm") if path.is_file() else None
+    except OmegaConfBaseException:
+        return None
+    return arm if isinstance(arm, str) and re.fullmatch(r"[A-Za-z0-9_]+", arm) else None
 
 
 def _drop_null_groups(overrides: list[str]) -> list[str]:
