@@ -15,7 +15,6 @@ from rich.table import Table
 
 from modpack.cli.common import console, err_console, fail
 from modpack.config import ConfigError, compose
-from modpack.leader.errors import LeaderGenerationError  # the rest of modpack.leader (seconds of imports) loads when used
 from modpack.paths import leader_arms_dir
 
 leader_app = typer.Typer(
@@ -63,7 +62,7 @@ def generate_command(
     own, overrides = split_arguments(list(args or []))
     started = time.perf_counter()
     with _one_line_errors():
-        from modpack.leader import generate, spec_from_config, spec_from_urdf, write_leader_arm
+        from modpack.leader import LeaderGenerationError, generate, spec_from_config, spec_from_urdf, write_leader_arm
 
         if "urdf" in own:
             if any(_key(o) in ("robot", "leader_arm") for o in overrides):
@@ -102,6 +101,10 @@ def _with_leader_arm(overrides: list[str]) -> list[str]:
 @contextlib.contextmanager
 def _one_line_errors() -> Iterator[None]:
     """Bad input: one red line (markup escaped, so [a, b] in a message survives) and exit 2."""
+    # modpack.leader (URDF parsing, workspace sampling: seconds of imports) loads only when a
+    # leader command runs, not with every `modpack` command
+    from modpack.leader import LeaderGenerationError
+
     try:
         yield
     except (LeaderGenerationError, ConfigError, FileNotFoundError) as err:
@@ -169,6 +172,8 @@ def emulate_command(
         key, sep, value = arg.partition("=")
         (own.__setitem__(key, value) if sep and key == "hand" else overrides.append(arg))
     with _one_line_errors():
+        from modpack.leader import LeaderGenerationError
+
         cfg = compose(_with_leader_arm(overrides))
         if cfg.leader_arm is None:
             raise LeaderGenerationError("no leader arm: give leader_arm=<name>")
