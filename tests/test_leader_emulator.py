@@ -173,6 +173,14 @@ def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, motors):
     import termios
     import tty
 
+    def integrated(a: dict, b: dict) -> float:  # s of physics integrated (not skipped) from a to b
+        return (b["t"] - a["t"]) - (b["dropped_time"] - a["dropped_time"])
+
+    # the floor: how much the emulator integrates in 0.5 s of a quiet bus on this machine now
+    # (a loaded machine starves it too, and time it skips then is no property of the loop)
+    quiet0 = emulator.state("left_arm")
+    time.sleep(0.5)
+    floor = integrated(quiet0, emulator.state("left_arm"))
     fd = os.open(emulator.ports["left_arm"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
     tty.setraw(fd, termios.TCSANOW)
     ping = p.build_packet(motors.servos[0].bus_id, p.PING, b"")
@@ -188,14 +196,11 @@ def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, motors):
         state = emulator.state("left_arm")
     finally:
         os.close(fd)
-    elapsed = time.monotonic() - wall0
     assert state["counters"]["packets"] > 200  # the bus was busy the whole time
-    # The physics clock kept up and most of it was integrated, not skipped. Only "most": a
-    # loaded machine starves the emulator too, and time it skips then is no property of the
-    # loop (unloaded it skips ~none; a loop that waited for a quiet bus skipped over a third).
-    integrated = (state["t"] - before["t"]) - (state["dropped_time"] - before["dropped_time"])
-    assert state["t"] - before["t"] > 0.5 * elapsed, (state, elapsed)
-    assert integrated > 0.5 * elapsed, (integrated, elapsed)
+    # Most of the busy half second was integrated, as much as of the quiet one (unloaded it
+    # skips ~none; a loop that waited for a quiet bus skipped over a third).
+    busy = integrated(before, state)
+    assert busy > 0.75 * floor, (busy, floor)
 
 
 def test_dropped_replies_are_retried(emulator, motors, sync_read):
@@ -214,8 +219,12 @@ def test_requested_read_is_collected_and_retried(emulator, motors, sync_read):
         emulator.inject("left_arm", "drop", count=1)
         drv.request()
         reading = drv.read()
+        after = drv.read().position
         assert drv.stats.retries >= 1
-        np.testing.assert_allclose(reading.position, before, atol=0.05)
+        # the unpowered arm sags while the retry waits out its timeout (longer on a loaded
+        # machine): the retried reading is the arm's position at some moment in between
+        lo, hi = np.minimum(before, after) - 0.01, np.maximum(before, after) + 0.01
+        assert np.all((reading.position >= lo) & (reading.position <= hi)), (before, reading.position, after)
         assert reading.bus_time > 0
 
 
@@ -424,7 +433,11 @@ def test_firmware_without_fast_sync_read_falls_back_or_is_refused(old_firmware, 
     with _driver(old_firmware, motors, sync_read="auto") as drv:
         assert not drv.fast
         assert drv.read_note.startswith("Sync Read (Fast Sync Read not answered: no valid Fast Sync Read reply")
-        np.testing.assert_allclose(drv.read().position[:6], old_firmware.state("left_arm")["q"], atol=0.01)
+        # the unpowered arm sags: the reading is its position at some moment between two looks
+        q0 = np.asarray(old_firmware.state("left_arm")["q"])
+        reading = drv.read().position[:6]
+        q1 = np.asarray(old_firmware.state("left_arm")["q"])
+        assert np.all((reading >= np.minimum(q0, q1) - 0.01) & (reading <= np.maximum(q0, q1) + 0.01)), (q0, reading, q1)
         assert drv.stats.retries == 0  # the trial at start is not a retry of the loop
     old_firmware.reset()  # counts torque enables from zero again
     with pytest.raises(Exception, match=r"left_arm leader: no valid Fast Sync Read reply .*firmware may predate "

@@ -118,6 +118,7 @@ class EmulatedArm:
             - ramp * s.amplitude * np.sin(self._script_phase)
         q = np.clip(q, self.body.lower + 0.05, self.body.upper - 0.05)
         self.grip_squeeze = 0.4 * ramp * (0.5 - 0.5 * math.cos(w * (t - self.t0)))
+        self.body.hand.posture = q
         return self.body.tip_pose(q)
 
     def advance(self, now: float) -> None:

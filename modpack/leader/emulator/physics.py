@@ -45,6 +45,13 @@ class HandSpring:
     rot_stiffness: float = 10.0  # N m/rad
     rot_damping: float = 0.1  # N m s/rad
     target: Optional[pin.SE3] = None  # None: no hand on the arm
+    # A person holds the arm's posture too, not only its tip: a 7-joint arm held by the tip
+    # alone sags along its redundant direction (the elbow swings, the passive wrist joints
+    # follow) until the engage check refuses it. A weak spring per joint to the hand's joint
+    # target, on while the hand holds the tip (stiffness > 0).
+    posture_stiffness: float = 2.0  # N m/rad
+    posture_damping: float = 0.05  # N m s/rad
+    posture: Optional[np.ndarray] = None  # rad, the joint target the hand's tip pose comes from
 
 
 @dataclass
@@ -137,6 +144,9 @@ class ArmBody:
             D = np.array([hand.damping] * 3 + [hand.rot_damping] * 3)
             A += J.T @ ((dt * D + dt * dt * K)[:, None] * J)
             rhs += dt * J.T @ (K * np.concatenate([err_p, err_r]))
+            if hand.posture is not None and hand.stiffness > 0 and hand.posture_stiffness > 0:
+                A[self._diag] += dt * hand.posture_damping + dt * dt * hand.posture_stiffness
+                rhs += dt * hand.posture_stiffness * (hand.posture - q)
         W = np.linalg.inv(A)
         v_free = W @ rhs
         v_new = v_free + W @ self._friction_impulse(W, v_free, dt * self.coulomb)
