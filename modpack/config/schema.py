@@ -197,7 +197,7 @@ class RecordConfig:
     root: Optional[str] = None  # folder that holds one dataset folder per task; null: $XDG_DATA_HOME/modpack/datasets (~/.local/share/modpack/datasets)
     image_codec: str = "jpeg"  # RGB frames: jpeg (imagecodecs, lossy), jpegxl (lossy, smaller, ~10x slower), png (lossless); depth is always lossless (zstd)
     image_quality: int = 95  # codec quality; [1, 100] (jpeg/jpegxl); ignored by png
-    flush_interval: float = 1.0  # s, a writer flushes its buffered rows at least this often: the most a crash can lose; (0, 60]
+    flush_interval: float = 1.0  # s, a writer flushes its buffered rows at least this often: what a crash loses (plus the flush in progress); (0, 60]
     min_free_gb: float = 2.0  # GB, below this much free space on the dataset's disk an episode is closed and no new one starts; [0, 1e6]
     camera_writers: int = 1  # writer processes for the cameras (the other streams get one of their own); [1, 16]
     shard_seconds: float = 10.0  # s of a joint/wrench/pose stream per shard file (fewer files; each flush rewrites the current shard; camera shards hold one flush interval); [1, 600]
