@@ -121,8 +121,12 @@ def test_phone_drives_the_base_and_stale_input_holds_it(tmp_path, port):
     assert stale_cmds
     for t, c in stale_cmds:
         assert np.allclose(c, pose_at(t), atol=0.03)
+    # ... and the base has stopped: it stood still for the drop's last 0.3 s, and from the
+    # first holding command on it only braked (a loaded machine runs the simulated base in slow
+    # motion, so how soon after the drop it stands is no property of the hold)
     held = pose_at(marks["resume"])
-    assert np.allclose(pose_at(marks["drop"] + 0.9), held, atol=1e-4)  # ... and the base has stopped
+    assert np.allclose(pose_at(marks["resume"] - 0.3), held, atol=1e-4)
+    assert np.linalg.norm(held[:2] - pose_at(stale_cmds[0][0])[:2]) < 0.1
     assert any(s == "stale: holding" for t, s in log["teleop"] if marks["drop"] < t < marks["resume"])
     # ... and the dashboard's status column says so.
     assert any(s.startswith("stale: holding") for t, s in log["status"] if marks["drop"] < t < marks["resume"] + 0.6)
