@@ -31,20 +31,22 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
     """Compose `conf/<config_name>.yaml` with Hydra overrides, then validate it."""
     register_schemas()
     overrides = _drop_null_groups(list(overrides))
-    fast_arm = None if _names_group(overrides, "leader_arm") else _default_leader_arm(overrides, config_name)
-    if fast_arm:
-        overrides.append(f"leader_arm={fast_arm}")
-        cfg = _compose(overrides, config_name)
-    elif not _names_group(overrides, "leader_arm"):
-        # First pass: which leader arm does the robot default to? (leader_arm.* overrides
-        # cannot apply before one is selected.)
-        first = [o for o in overrides if not re.match(r"^[+~]{0,2}leader_arm\.", o)]
-        robot_cfg = _compose(first, config_name)
-        # no robot (`~robot`): no default arm; the checks below say what is missing
-        default_arm = None if OmegaConf.is_missing(robot_cfg, "robot") else robot_cfg.robot.default_leader_arm
-        if default_arm:
-            overrides.append(f"leader_arm={default_arm}")
-        cfg = _compose(overrides, config_name) if default_arm or first != overrides else robot_cfg
+    if not _names_group(overrides, "leader_arm"):
+        # Which leader arm does the robot default to? Read from the robot's YAML where the
+        # overrides are plain, else from a first composition pass (leader_arm.* overrides
+        # cannot apply before one is selected).
+        yaml_arm = _default_leader_arm(overrides, config_name)
+        if yaml_arm:
+            overrides.append(f"leader_arm={yaml_arm}")
+            cfg = _compose(overrides, config_name)
+        else:
+            first = [o for o in overrides if not re.match(r"^[+~]{0,2}leader_arm\.", o)]
+            robot_cfg = _compose(first, config_name)
+            # no robot (`~robot`): no default arm; the checks below say what is missing
+            default_arm = None if OmegaConf.is_missing(robot_cfg, "robot") else robot_cfg.robot.default_leader_arm
+            if default_arm:
+                overrides.append(f"leader_arm={default_arm}")
+            cfg = _compose(overrides, config_name) if default_arm or first != overrides else robot_cfg
     else:
         cfg = _compose(overrides, config_name)
     try:
@@ -69,7 +71,7 @@ def _default_leader_arm(overrides: list[str], config_name: str) -> Optional[str]
     does not say): then the first composition pass finds it, or says what is wrong."""
     robot = None
     for o in overrides:
-        if re.match(r"^[+~]{0,2}robot(@|\.default_leader_arm\b)", o) or re.match(r"^[+~]{1,2}robot\b", o):
+        if re.match(r"^([+~]{0,2}robot(@|\.default_leader_arm\b)|[+~]{1,2}robot\b)", o):
             return None
         match = re.match(r"^robot=([A-Za-z0-9_]+)$", o)
         if match:
