@@ -83,7 +83,20 @@ BAD = [
     (["modules=[arms]", "modules.arms.sync_read=quick"], "modules.arms.sync_read: 'quick' is not one of auto, fast, plain"),
     (["modules=[haptics]", "modules.haptics.wrench_timeout=-5"], "modules.haptics.wrench_timeout: -5.0 is outside (0, 1]"),
     (["leader_arm.baudrate=12"], "leader_arm.baudrate: 12 is not one of 57600"),
-    (["robot=rby1m", "robot.contacts.0.stiffness=-1"], "robot.contacts[0].stiffness: -1.0 is outside [0, 100000.0]"),
+    (["robot=rby1m", "robot.contacts.0.stiffness=-1"], "robot.contacts[0].stiffness: -1.0 is outside [0, 100000]"),
+    # every float finite and inside its documented range, element by element (issue 16's findings:
+    # each of these ran, or killed the bridge, before)
+    (["robot.groups.left_arm.home=[nan,0,0,0,0,0]"], "robot.groups.left_arm.home[0]: nan is not a finite number"),
+    (["robot.groups.left_arm.lower=[nan,0,0,0,0,0]"], "robot.groups.left_arm.lower[0]: nan is not a finite number"),
+    (["robot.groups.left_arm.mount_rpy=[nan,0,0]"], "robot.groups.left_arm.mount_rpy[0]: nan is not a finite number"),
+    (["robot.base.home=[nan,0,0]"], "robot.base.home[0]: nan is not a finite number"),
+    (["gains.leader_arms.arx5_6dof.damping=[-5,0.1,0.1,0.1,0.1,0.1]"],
+     "gains.leader_arms.arx5_6dof.damping[0]: -5.0 is outside [0, 5]"),
+    (["gains.leader_arms.arx5_6dof.current_limit_ma=[100,1e12,200,60,500,100,100]"],
+     "gains.leader_arms.arx5_6dof.current_limit_ma[1]: 1000000000000.0 is outside [0, 5000]"),
+    (["robot.groups.left_arm.mount_xyz=[1e9,0,0]"], "robot.groups.left_arm.mount_xyz[0]: 1000000000.0 is outside [-10, 10]"),
+    (["modules=[head]", "modules.head.timeout=inf"], "modules.head.timeout: inf is not a finite number"),
+    (["robot.base.home=[0,0,4]"], "robot.base.home[2]: 4.0 is outside [-3.14159, 3.14159]"),
     (["task=cloth", "task.obs_rate_hz=-1"], "task.obs_rate_hz: -1.0 is outside (0, 60]"),
     (["robot.groups.left_arm.gripper=null"], "names a gripper, but group 'left_arm' has none"),
 ]
@@ -116,7 +129,8 @@ def test_unknown_key_in_yaml_file(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("args", [["config", "show", "robot=nope"], ["config", "show", "duration=soon"],
-                                  ["teleop", "robot=arx5", "duration=-3"]])
+                                  ["teleop", "robot=arx5", "duration=-3"],
+                                  ["teleop", "robot=arx5", "robot.groups.left_arm.home=[nan,0,0,0,0,0]"]])
 def test_cli_bad_input_exits_2_with_one_line(args):
     proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", *args], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr

@@ -29,13 +29,13 @@ class JointGroupConfig:
     urdf: str = MISSING  # asset reference of the URDF holding the joints (package://, modpack://, or a path)
     joints: List[str] = MISSING  # URDF joint names in command order; each revolute or prismatic
     ee_frame: Optional[str] = None  # URDF frame at the end effector (for FK and wrench); null if none
-    mount_xyz: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, URDF root in the base frame; 3 values, each within a few metres
+    mount_xyz: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, URDF root in the base frame; 3 values, each in [-10, 10]
     mount_rpy: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # rad, URDF root orientation (roll, pitch, yaw) in the base frame; 3 values in [-pi, pi]
-    lower: Optional[List[float]] = None  # rad, per-joint limits that narrow the URDF's (never widen), one per joint, inside the URDF's; null keeps the URDF's
-    upper: Optional[List[float]] = None  # rad, as `lower`; each above its `lower`
+    lower: Optional[List[float]] = None  # rad, per-joint limits that narrow the URDF's (never widen), one per joint, inside the URDF's (checked when the model loads); null keeps the URDF's
+    upper: Optional[List[float]] = None  # rad, as `lower`; each > lower
     max_velocity: List[float] = MISSING  # rad/s per joint, tracking speed limit; (0, 20]
     max_acceleration: List[float] = MISSING  # rad/s^2 per joint, tracking acceleration limit; (0, 200]
-    home: List[float] = MISSING  # rad per joint, pose at start; inside the limits
+    home: List[float] = MISSING  # rad per joint, pose at start; inside the URDF's limits (checked when the model loads) and each in [lower, upper] where those are set
     gripper: Optional[GripperConfig] = None  # the group's gripper, if it has one
     wrench_sensor: bool = False  # the follower measures an end-effector wrench for this group (F/T sensor)
 
@@ -47,7 +47,7 @@ class BaseConfig:
     max_linear_acceleration: float = 1.0  # m/s^2; (0, 10]
     max_angular_acceleration: float = 2.0  # rad/s^2; (0, 20]
     max_target_distance: float = 1.0  # m, an absolute target farther than this from the base is clamped to it; (0, 10]
-    home: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # (m, m, rad) start pose x, y, yaw in the odometry frame; 3 values, yaw in [-pi, pi]
+    home: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # (m, m, rad) start pose x, y, yaw in the odometry frame; 3 finite values, the yaw within +-pi
 
 
 @dataclass
@@ -63,7 +63,7 @@ class CameraConfig:
 class VirtualContactConfig:
     group: str = MISSING  # joint group whose end effector touches the contact
     kind: str = "spring_plane"  # contact model; only "spring_plane" for now
-    point: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, a point on the plane, base frame; 3 values
+    point: List[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # m, a point on the plane, base frame; 3 values, each in [-10, 10]
     normal: List[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])  # unit vector into free space, base frame; 3 values, nonzero (normalised on load)
     stiffness: float = 2000.0  # N/m, spring constant of the surface; [0, 1e5]
     damping: float = 20.0  # N s/m, damping of the surface; [0, 1e4]
@@ -116,7 +116,7 @@ class LeaderGeneratorConfig:
     chain: Optional[str] = None  # "root_link:tip_link" in the URDF; null takes the source group's chain
     scale: float = 1.0  # unitless, length scale of the replica; (0, 2]
     safety_margin: float = 1.5  # stall torque must be at least this times the worst-case static torque; [1, 10]
-    passive_joints: List[int] = field(default_factory=list)  # 1-based joints left unactuated (still sensed by a servo); each in [1, dof]
+    passive_joints: List[int] = field(default_factory=list)  # 1-based joints left unactuated (still sensed by a servo); each in [1, leader_arm.dof]
     haptic_torque: List[float] = field(default_factory=list)  # N m per joint of extra force-feedback headroom; [0, 10]; empty = none
     servo_candidates: List[str] = field(default_factory=lambda: ["XL330-M288-T", "XL430-W250-T", "XM430-W350-T", "XM540-W270-T"])  # catalog models to choose from
     gripper_servo: str = "XL330-M288-T"  # catalog model of the gripper trigger servo

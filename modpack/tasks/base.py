@@ -18,6 +18,8 @@ import numpy as np
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from modpack.config.ranges import numbers, problem
+
 
 class TaskConfigError(ValueError):
     """A task's `sim:` settings do not fit its schema (str() is the one line for the user)."""
@@ -77,6 +79,10 @@ class SimTask(ABC):
             key = getattr(err, "full_key", None)
             where = f"task.sim.{key}" if key else "task.sim"
             raise TaskConfigError(f"{where}: {str(err).splitlines()[0]}") from None
+        for number in numbers(merged):  # each finite and inside the range its Params comment gives
+            why = problem(number, merged)
+            if why:
+                raise TaskConfigError(f"task.sim.{number.where}: {why}")
         self.params = OmegaConf.to_object(merged)
         self.seed: int = 0
         self.current: Scenario | None = None

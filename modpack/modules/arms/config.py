@@ -31,16 +31,10 @@ SCHEMA = ArmsModuleConfig
 
 
 def validate(node) -> None:
-    """The ranges the schema's comments give (one line each, via config.validate.check_ranges)."""
-    from modpack.config.validate import check_choice, check_ranges
+    """Choices a type cannot express (every number's documented range is checked by
+    modpack.config.ranges)."""
+    from modpack.config.validate import check_choice
     from modpack.leader.dxl import SYNC_READ_MODES
 
-    check_ranges(node, "modules.arms", {
-        "rate_hz": (50, 2000, False, False), "engage_threshold": (0, 3.14, True, False),
-        "ramp_time": (0, 30, False, False), "leader_timeout": (0, 1, True, False),
-        "comm_retries": (0, 100, False, False), "bus_watchdog": (0, 2.54, False, False),
-        "latency_timer": (0.5, 32, False, False), "gripper_travel": (0, 3.14, True, False),
-        "sim_friction_scale": (0, 10, False, False), "sim_hand_stiffness": (0, 1e4, False, False),
-    })
     check_choice("modules.arms.sync_read", node.get("sync_read"), SYNC_READ_MODES)
     check_choice("modules.arms.current_limits", node.get("current_limits"), ("leader", "gains"))

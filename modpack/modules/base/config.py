@@ -31,8 +31,8 @@ class BaseModuleConfig:
     rate_hz: float = 60.0  # Hz, base target publication; [10, 500]
     timeout: float = 0.1  # s, no phone pose for this long and the base target becomes the base's pose; (0, 2]
     device_model: str = "iphone17"  # phone model, selects the device offset p_d from the table (`modpack calibrate webxr --list-models`)
-    device_offset: Optional[List[float]] = None  # m, p_d override (x, y, z in the device frame: x out of the rear camera, y screen-left, z screen-up), each within 0.5 m; null uses the table
-    mount_rotation: List[float] = field(default_factory=lambda: [90.0, 0.0, 180.0])  # deg, R_m: the mount frame (operator axes) in the device frame, intrinsic x-y-z Euler angles, 3 values; default: landscape, rear camera facing backward
+    device_offset: Optional[List[float]] = None  # m, p_d override (x, y, z in the device frame: x out of the rear camera, y screen-left, z screen-up), each in [-0.5, 0.5]; null uses the table
+    mount_rotation: List[float] = field(default_factory=lambda: [90.0, 0.0, 180.0])  # deg, R_m: the mount frame (operator axes) in the device frame, intrinsic x-y-z Euler angles, 3 values, each in [-360, 360]; default: landscape, rear camera facing backward
     operator_offset: List[float] = field(default_factory=lambda: [0.30, 0.0, 0.0])  # m, p_u (mount frame: x forward, y left, z up) used when no calibration file exists; |p_u| <= 1
     calibration: Optional[str] = "~/.config/modpack/webxr_calibration.yaml"  # path of the p_u calibration file (`modpack calibrate webxr` writes it); null ignores files
     host: str = "0.0.0.0"  # address the phone page is served on (the phone must reach it over Wi-Fi)
@@ -60,24 +60,11 @@ def _vector(where: str, value, n: int) -> list[float]:
     return out
 
 
-def _range(where: str, value: float, lo: float, hi: float, lo_open: bool = False) -> None:
-    from modpack.config.validate import check_range
-
-    check_range(f"modules.base.{where}", value, lo, hi, lo_open=lo_open)
-
-
 def validate(node) -> None:
-    """Range checks a type alone cannot express; raises ValueError with one line."""
-    _range("rate_hz", node.rate_hz, 10, 500)
-    _range("timeout", node.timeout, 0, 2, lo_open=True)
-    _range("port", node.port, 1024, 65535)
-    _range("ping_interval", node.ping_interval, 0.5, 60)
-    _range("calibration_min_turn", node.calibration_min_turn, 180, 720)
-    _range("calibration_turn", node.calibration_turn, node.calibration_min_turn, 720)
-    _range("calibration_max_residual", node.calibration_max_residual, 0, 0.1, lo_open=True)
+    """What a number's documented range (modpack.config.ranges) cannot say: vector lengths,
+    the offsets' norms, fields that go together. Raises ValueError with one line."""
     if node.device_offset is not None:
-        if max(abs(v) for v in _vector("device_offset", node.device_offset, 3)) > 0.5:
-            raise ValueError("modules.base.device_offset: a phone is smaller than that (each value within 0.5 m)")
+        _vector("device_offset", node.device_offset, 3)
     _vector("mount_rotation", node.mount_rotation, 3)
     if math.hypot(*_vector("operator_offset", node.operator_offset, 3)) > 1.0:
         raise ValueError("modules.base.operator_offset: |p_u| is more than 1 m")
@@ -87,11 +74,3 @@ def validate(node) -> None:
     if s.operator_offset is not None and math.hypot(*_vector("scripted.operator_offset", s.operator_offset, 3)) > 1.0:
         raise ValueError("modules.base.scripted.operator_offset: |p_u| is more than 1 m")
     _vector("scripted.start_pose", s.start_pose, 3)
-    _range("scripted.walk_acceleration", s.walk_acceleration, 0, 5, lo_open=True)
-    _range("scripted.turn_rate", s.turn_rate, 0, 6, lo_open=True)
-    _range("scripted.turn_acceleration", s.turn_acceleration, 0, 20, lo_open=True)
-    _range("scripted.stand", s.stand, 0, 60)
-    _range("scripted.corner_pause", s.corner_pause, 0, 10)
-    _range("scripted.noise", s.noise, 0, 0.05)
-    _range("scripted.calibration_turn", s.calibration_turn, 0, 720)
-    _range("scripted.rate_hz", s.rate_hz, 10, 240)

@@ -15,11 +15,3 @@ class HapticsModuleConfig:
 
 
 SCHEMA = HapticsModuleConfig
-
-
-def validate(node) -> None:
-    """The ranges the schema's comments give (one line each, via config.validate.check_ranges)."""
-    from modpack.config.validate import check_ranges
-
-    check_ranges(node, "modules.haptics", {"wrench_timeout": (0, 1, True, False),
-                                           "wrench_deadband": (0, 50, False, False)})

@@ -33,19 +33,6 @@ class HeadModuleConfig:
 
 SCHEMA = HeadModuleConfig
 
-_RANGES = {  # field: (low, high, low_open)
-    "rate_hz": (10.0, 500.0, False),
-    "timeout": (0.0, 2.0, True),
-    "ik_damping": (0.0, 1.0, True),
-    "ik_max_iterations": (1, 500, False),
-    "ik_rotation_weight": (0.0, 10.0, True),
-    "reach_tolerance": (0.0, 0.1, True),
-    "reach_tolerance_deg": (0.0, 10.0, True),
-    "reconnect_interval": (0.05, 10.0, False),
-    "video_port": (0, 65535, False),
-    "scripted_rate_hz": (1.0, 500.0, False),
-}
-
 
 def basis_problem(basis) -> Optional[str]:
     """Why B cannot be the head basis (a rotation: B B^T = I, det +1), or None."""
@@ -58,11 +45,8 @@ def basis_problem(basis) -> Optional[str]:
 
 
 def validate(head_cfg) -> None:
-    """Compose-time hook (modpack/config/validate.py): ranges a type cannot express, and B."""
-    from modpack.config.validate import check_range
-
-    for key, (lo, hi, lo_open) in _RANGES.items():
-        check_range(f"modules.head.{key}", head_cfg.get(key), lo, hi, lo_open=lo_open)
+    """Compose-time hook (modpack/config/validate.py): the basis B must be a rotation (every
+    number's documented range is checked by modpack.config.ranges)."""
     problem = basis_problem(head_cfg.basis)
     if problem:
         raise ValueError(problem)
