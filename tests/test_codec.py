@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -10,7 +12,7 @@ from hypothesis.extra import numpy as hnp
 
 from modpack.bus import codec
 from modpack.bus.codec import DecodeError
-from modpack.bus.messages import BaseCommand, CameraFrame, JointCommand, JointState, ProcessStats
+from modpack.bus.messages import BaseCommand, BridgeStatus, CameraFrame, JointCommand, JointState, ProcessStats, SimState
 
 arrays = hnp.arrays(dtype=st.sampled_from([np.float64, np.float32, np.int32, np.uint8]),
                     shape=hnp.array_shapes(min_dims=0, max_dims=3, max_side=8))
@@ -52,7 +54,7 @@ def test_scalars_round_trip_including_nan(x, y, yaw):
 @given(text=st.text(), n=st.integers(-(2**63), 2**63 - 1))
 def test_strings_and_ints(text, n):
     msg = ProcessStats(process=text, rate_hz=1.0, target_hz=2.0, period_err_p50_ms=0.0, period_err_p99_ms=0.0,
-                       overruns=n, ticks=0, streams="{}", status="ok")
+                       overruns=n, ticks=0, streams='{"received": {}, "sent": {}}', status="ok")
     out = codec.decode(ProcessStats, codec.encode(msg))
     assert out.process == text and out.overruns == n
 
@@ -82,3 +84,40 @@ def test_truncated_frame_is_rejected():
 def test_object_arrays_do_not_travel():
     with pytest.raises(TypeError):
         codec.encode(JointCommand(position=np.array([object()]), gripper=np.zeros(0)))
+
+
+# --------------------------------------------------------------------------- JSON fields
+def _stats(streams: str) -> bytes:
+    return codec.encode(ProcessStats(process="bridge", rate_hz=500.0, target_hz=500.0, period_err_p50_ms=0.1,
+                                     period_err_p99_ms=0.2, overruns=0, ticks=10, streams=streams, status="ok"))
+
+
+def test_json_reports_that_match_their_schema_decode():
+    from modpack.bus.session import StreamStats
+
+    summary = StreamStats().summary(0.0)  # what a real subscriber sends (nulls before any message)
+    streams = json.dumps({"received": {"cmd/base": summary}, "sent": {"state/base": 7}})
+    assert codec.decode(ProcessStats, _stats(streams)).streams == streams
+    row = {"state": "tracking", "accepted": 3, "rejected": 0, "clamped": 1, "last_reject": None}
+    report = json.dumps({"left_arm": row, "base": {**row, "last_reject": "nan in x", "new_field": 1}})
+    assert codec.decode(BridgeStatus, codec.encode(BridgeStatus(report=report))).report == report
+    assert codec.decode(BridgeStatus, codec.encode(BridgeStatus(report=""))).report == ""  # nothing yet
+
+
+@pytest.mark.parametrize("msg", [
+    BridgeStatus(report='{"left_arm": 5}'),  # issue 16: aborted the dashboard (TypeError)
+    BridgeStatus(report='{"left_arm": {"state": "tracking", "accepted": "5", "rejected": 0, "clamped": 0, "last_reject": null}}'),
+    BridgeStatus(report='{"left_arm": {"state": "tracking", "accepted": -1, "rejected": 0, "clamped": 0, "last_reject": null}}'),
+    BridgeStatus(report="[1, 2]"),
+    BridgeStatus(report="{not json"),
+    SimState(seed=1, sim_time=0.0, qpos=np.zeros(3), mocap=np.zeros((0, 7)), task='{"success": "yes"}'),
+])
+def test_a_json_report_off_its_schema_is_a_decode_error(msg):
+    with pytest.raises(DecodeError, match="JSON"):
+        codec.decode(type(msg), codec.encode(msg))
+
+
+@pytest.mark.parametrize("streams", ['{"sent": 5}', '{"received": {}, "sent": {"x": "5"}}', '{"received": {"x": {}}, "sent": {}}'])
+def test_spoofed_stream_counters_are_a_decode_error(streams):
+    with pytest.raises(DecodeError, match="ProcessStats.streams"):  # issue 16: lost the summary (AttributeError)
+        codec.decode(ProcessStats, _stats(streams))

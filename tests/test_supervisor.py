@@ -124,3 +124,44 @@ def test_torch_in_a_control_process_is_refused(port):
     report = Supervisor(_cfg(port), [ProcessSpec("bad", "tests.procs:ImportsTorch")]).run(duration=20.0)
     assert [(f.process, f.reason) for f in report.failures] == [
         ("bad", "torch was imported into the control process 'bad'")]
+
+
+def test_malformed_reports_on_the_bus_are_counted_and_ignored(port):
+    """Issue 16: one `BridgeStatus(report='{"left_arm": 5}')` aborted the run with a traceback,
+    and a spoofed `@stats/bridge` with `streams='{"sent": 5}'` lost the summary. Now each is
+    refused against its schema where it is decoded, counted, and the run goes on."""
+    from rich.console import Console
+
+    from modpack.bus.keys import BRIDGE_STATUS, STATS_PREFIX
+    from modpack.bus.messages import BridgeStatus, ProcessStats
+    from modpack.runtime.dashboard import live_view, summary
+
+    sent = {}
+
+    def spoof(sup: Supervisor) -> None:
+        if sup.phase != "running":
+            return
+        if not sent:
+            bridge = sup.bus.publisher(BRIDGE_STATUS, BridgeStatus)
+            stats = sup.bus.publisher(f"{STATS_PREFIX}/bridge", ProcessStats)
+            for _ in range(3):
+                bridge.put(BridgeStatus(report='{"left_arm": 5}'))
+                stats.put(ProcessStats(process="bridge", rate_hz=1.0, target_hz=1.0, period_err_p50_ms=0.0,
+                                       period_err_p99_ms=0.0, overruns=0, ticks=1, streams='{"sent": 5}', status="spoofed"))
+            sent["at"] = time.monotonic()
+        elif sup.ignored_messages():
+            sent["live"] = _render(live_view(sup))
+
+    def _render(renderable) -> str:
+        console = Console(record=True, width=200)
+        console.print(renderable)
+        return console.export_text()
+
+    report = Supervisor(_cfg(port), _specs(), on_tick=spoof).run(duration=2.0)
+    assert report.ok, report.failures
+    assert {stream: n for stream, (n, _) in report.ignored.items()} == {BRIDGE_STATUS: 3, f"{STATS_PREFIX}/*": 3}
+    assert "BridgeStatus.report: JSON at left_arm" in report.ignored[BRIDGE_STATUS][1]
+    assert "bridge" not in report.stats and report.bridge == {}  # neither reached a table
+    text = _render(summary(report))
+    assert "ignored malformed messages" in text and "bridge/status 3" in text and "ticker" in text
+    assert "ignored malformed messages" in sent.get("live", "")

@@ -9,6 +9,11 @@ stamp in seconds), then each field in declaration order:
 
 Arrays decode as read-only views on the received buffer (no copy). Anything that does not
 parse, or carries another type id, raises `DecodeError`; the subscriber counts it and moves on.
+
+A string field that carries JSON names its schema in the class's `JSON` table (field -> a type
+pydantic validates, such as a model or `dict[str, Model]`): a message whose JSON does not match
+it (strictly: no "5" for 5) is a `DecodeError` too, so what a consumer reads is well formed. An
+empty string passes (a message with nothing to report this time).
 """
 
 from __future__ import annotations
@@ -48,6 +53,8 @@ class Message:
     #: True for a type whose messages are large (camera frames): a publisher of it sets up the
     #: shared-memory pool when declared, not on its first message.
     LARGE: ClassVar[bool] = False
+    #: string fields that carry JSON -> the schema it must match (see the module docstring)
+    JSON: ClassVar[dict[str, Any]] = {}
     seq: int = dataclasses.field(default=0, kw_only=True)
     stamp: float = dataclasses.field(default=0.0, kw_only=True)
 
@@ -165,6 +172,14 @@ class _Codec:
             self.encoders.append(enc)
             self.decoders.append(dec)
         self.arrays_only = all(d is _array_decoder for d in self.decoders)
+        self.json_checks = []
+        if cls.JSON:
+            from pydantic import TypeAdapter
+
+            for name, schema in cls.JSON.items():
+                if hints.get(name) is not str:
+                    raise TypeError(f"{cls.__name__}.{name}: a JSON field must be a str")
+                self.json_checks.append((name, TypeAdapter(schema)))
 
     def encode(self, msg: Message) -> list:
         out: list = [HEADER.pack(self.cls.TYPE_ID, msg.seq, msg.stamp)]
@@ -194,6 +209,9 @@ class _Codec:
             raise DecodeError(f"{self.cls.__name__}: {err}") from None
         if pos != len(buf):
             raise DecodeError(f"{self.cls.__name__}: {len(buf) - pos} trailing bytes")
+        for name, adapter in self.json_checks:
+            if values[name]:
+                _check_json(self.cls, name, adapter, values[name])
         if self.arrays_only:
             self._remember(buf, values)
         return self.cls(**values, seq=seq, stamp=stamp)
@@ -214,6 +232,17 @@ class _Codec:
             arrays.append((name, pos, arr.dtype, arr.size, arr.shape))
             pos += arr.nbytes
         self._plans[len(buf)] = (heads, arrays)
+
+
+def _check_json(cls: type, name: str, adapter, text: str) -> None:
+    from pydantic import ValidationError
+
+    try:
+        adapter.validate_json(text, strict=True)
+    except ValidationError as err:
+        first = err.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "(top)"
+        raise DecodeError(f"{cls.__name__}.{name}: JSON at {where}: {first['msg']}") from None
 
 
 _CODECS: dict[type, _Codec] = {}

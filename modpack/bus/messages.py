@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from modpack.bus.codec import Message, message
+from modpack.bus.reports import BRIDGE_REPORT, StreamCounters, TaskReport
 
 
 @message
@@ -73,6 +74,8 @@ class DepthFrame(Message):
 class ProcessStats(Message):
     """Health of one process, published twice a second; `streams` is JSON (per-stream counters)."""
 
+    JSON = {"streams": StreamCounters}
+
     process: str
     rate_hz: float
     target_hz: float
@@ -88,6 +91,8 @@ class ProcessStats(Message):
 class BridgeStatus(Message):
     """What the bridge's safety layer did: JSON of per-stream hold flags and rejection counters."""
 
+    JSON = {"report": BRIDGE_REPORT}
+
     report: str
 
 
@@ -99,6 +104,8 @@ class SimState(Message):
     and the task's report as JSON (scenario, success, object poses; sent ten times a second,
     "" in the messages between). `sim_time` is the
     simulated time (s); `stamp` the monotonic time the state was read."""
+
+    JSON = {"task": TaskReport}
 
     seed: int
     sim_time: float

@@ -77,6 +77,7 @@ class StreamStats:
     def __init__(self) -> None:
         self.dropped = 0
         self.decode_errors = 0
+        self.last_decode_error = ""  # why the latest bad message was refused
         self.last_seq: Optional[int] = None
         self.latencies: deque[float] = deque(maxlen=self.WINDOW)
         self.arrivals = ArrivalTimes(self.WINDOW)
@@ -175,8 +176,9 @@ class Subscriber(Generic[M]):
         now = time.monotonic()
         try:
             msg = codec.decode(self.msg_type, sample.payload.to_bytes())
-        except DecodeError:
+        except DecodeError as err:
             self.stats.decode_errors += 1
+            self.stats.last_decode_error = str(err)
             return
         with self._lock:
             self.stats.record(msg, now)

@@ -6,7 +6,51 @@ button on another device): start, stop (with outcome success or failure), discar
 
 from __future__ import annotations
 
+from typing import Any, Optional
+
+from pydantic import NonNegativeInt
+
 from modpack.bus.codec import Message, message
+from modpack.bus.reports import Report
+
+
+class WrittenStream(Report):
+    """One stream's figures in a writer's report."""
+
+    rows: NonNegativeInt  # rows received this episode (written + buffered)
+    written: NonNegativeInt
+    gaps: NonNegativeInt
+    stalled: bool
+    stalls: NonNegativeInt
+    rate_hz: Optional[float]
+
+
+class WriterReport(Report):
+    """WriterStatus.report."""
+
+    writer: str
+    episode: Optional[str]
+    state: str
+    error: Optional[str]
+    closed: list[str]
+    streams: dict[str, WrittenStream]
+    health: Optional[dict[str, Any]] = None  # the closed episode's per-stream health, once closed
+
+
+class RecorderReport(Report):
+    """RecorderStatus.report."""
+
+    state: str
+    episode: Optional[str]
+    dataset: str
+    elapsed_s: Optional[float]
+    done: list[dict[str, Any]]
+    disk_free_gb: float
+    message: str
+    writers: dict[str, dict[str, Any]]
+    streams: dict[str, WrittenStream]
+    unattended: Optional[NonNegativeInt]  # episodes=N of an unattended run; null: the operator starts and stops them
+    done_reason: str
 
 CONTROL_STREAM = "record/control"
 EPISODE_STREAM = "record/episode"
@@ -44,6 +88,7 @@ class WriterStatus(Message):
     """Writer -> main recorder, twice a second and on every change: JSON report
     {"writer", "episode", "state": idle|open|closing|closed|error, "error", "streams": {...}}."""
 
+    JSON = {"report": WriterReport}
     report: str
 
 
@@ -51,4 +96,5 @@ class WriterStatus(Message):
 class RecorderStatus(Message):
     """Main recorder -> live view: JSON report (state, episode, count, duration, disk, streams)."""
 
+    JSON = {"report": RecorderReport}
     report: str

@@ -102,7 +102,17 @@ def live_view(sup: Supervisor) -> Group:
     parts = [header, process_table(sup.stats), stream_table(sup.stats, final=False)]
     if sup.bridge_report:
         parts.append(bridge_table(sup.bridge_report))
+    ignored = sup.ignored_messages()
+    if ignored:
+        parts.append(ignored_line(ignored))
     return Group(*parts)
+
+
+def ignored_line(ignored: dict[str, tuple[int, str]]) -> Text:
+    """The malformed messages the supervisor refused, by stream, with the latest reason (they
+    never reach a table)."""
+    counts = "; ".join(f"{stream} {n} (latest: {why})" for stream, (n, why) in sorted(ignored.items()))
+    return Text(f"ignored malformed messages (counted, not used): {counts}", style="yellow")
 
 
 def summary(report: RunReport) -> Group:
@@ -115,6 +125,8 @@ def summary(report: RunReport) -> Group:
     ]
     if report.bridge:
         parts.append(bridge_table(report.bridge))
+    if report.ignored:
+        parts.append(ignored_line(report.ignored))
     for f in report.failures:
         parts.append(Text(f"FAILED {f.process}: {f.reason}", style="bold red"))
     return Group(*parts)

@@ -49,6 +49,7 @@ class RunReport:
     stopped_by: str
     elapsed: float  # s from the moment every process was ready (or start-up ended) to the stop
     startup: Optional[float] = None  # s from the first spawn until every process was ready; None: never
+    ignored: dict = field(default_factory=dict)  # stream -> (count, latest reason) of malformed messages the supervisor refused
 
     @property
     def ok(self) -> bool:
@@ -132,12 +133,23 @@ class Supervisor:
             self._stop_all()
             self._drain_errors()
             time.sleep(0.2)  # final stats in flight
+            ignored = self.ignored_messages()
             self.bus = None
             bus.close()
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
         return RunReport(dict(self.stats), list(self.failures), dict(self.bridge_report),
-                         self._stop_reason or "finished", time.monotonic() - self.started_at, self.startup)
+                         self._stop_reason or "finished", time.monotonic() - self.started_at, self.startup, ignored)
+
+    def ignored_messages(self) -> dict[str, tuple[int, str]]:
+        """Stream -> (count, the latest reason) of the messages the supervisor's own subscriptions
+        refused as malformed (a JSON report off its schema, bytes that are no message): counted
+        here, never used."""
+        bus = self.bus
+        if bus is None:
+            return {}
+        return {sub.stream: (sub.stats.decode_errors, sub.stats.last_decode_error)
+                for sub in bus.subscriptions() if sub.stats.decode_errors}
 
     def _start_all(self, cfg_yaml: str, settings: BusSettings, ready_timeout: float) -> bool:
         """Spawn every process at once (their imports overlap), then let each set up in turn and

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from modpack.bus.codec import Message, message
+from modpack.bus.reports import JSON_OBJECT
 
 TARGET_STREAM = "head/target"
 STATUS_STREAM = "head/status"
@@ -41,4 +42,5 @@ class HeadTarget(Message):
 class HeadStatus(Message):
     """The head module's figures, JSON, twice a second: headset pose stream, solver, video."""
 
+    JSON = {"report": JSON_OBJECT}
     report: str
