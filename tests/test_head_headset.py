@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation
 from modpack.modules.head import avp
 from modpack.modules.head.fake_headset import FakeHeadset, FakeHeadsetError, RecordedHead, pick_loopback_address
 from modpack.modules.head.headset import HeadsetClient
+from modpack.modules.head.module import no_pose_reason
 
 
 def wait_for(predicate, timeout: float = 10.0, period: float = 0.02) -> bool:
@@ -142,6 +143,11 @@ def test_bad_poses_are_dropped_and_counted(running, bad):
     client = running(HeadsetClient(host, reconnect_interval=0.1))
     assert wait_for(lambda: client.rejected >= 20)
     assert client.latest() is None and client.count == 0
+    # the dashboard says the poses are refused, and how many (it said "no headset")
+    summary = client.summary(time.monotonic())
+    reason = no_pose_reason(summary)
+    assert reason.startswith("holding: every headset pose rejected (") and "no headset" not in reason
+    assert int(reason.split("(")[1].split()[0]) == summary["rejected"] >= 20
 
 
 def test_no_headset_keeps_trying_and_closes_promptly():

@@ -39,6 +39,15 @@ STATUS_PERIOD = 0.5  # s between head/status reports
 SCRIPTED_START_TIMEOUT = 30.0  # s for the scripted headset to listen, at least (bus.ready_timeout if longer)
 
 
+def no_pose_reason(headset: dict) -> str:
+    """Why the neck holds before any pose was accepted (from HeadsetClient.summary): no headset
+    answers, or one streams but every pose it sends is refused."""
+    if headset["rejected"]:
+        return (f"holding: every headset pose rejected ({headset['rejected']} so far: not finite or not a "
+                f"rotation) from {headset['address']}")
+    return f"holding: no headset at {headset['address']}" + (f" ({headset['last_error']})" if headset["last_error"] else "")
+
+
 class HeadModule(Module):
     @classmethod
     def drives(cls, cfg) -> list[str]:
@@ -267,7 +276,7 @@ class HeadModule(Module):
         parts = []
         if last is None or last.holding:
             if h["poses"] == 0:
-                parts.append(f"holding: no headset at {h['address']}" + (f" ({h['last_error']})" if h["last_error"] else ""))
+                parts.append(no_pose_reason(h))
             elif not self.stopped:
                 parts.append(f"stale: holding (last pose {h['age_ms']:.0f} ms ago)")
             else:
@@ -282,6 +291,8 @@ class HeadModule(Module):
             parts.append(f"{h['poses']} poses" + (f" at {mean:.0f} Hz, max gap {h['gap_max_ms']:.0f} ms" if mean else ""))
         elif h["poses"]:
             parts.append(f"pose {h['rate_hz']:.0f} Hz age {h['age_ms']:.0f} ms")
+        if h["poses"] and h["rejected"]:
+            parts.append(f"{h['rejected']} poses rejected (not finite or not a rotation)")
         solve = c.solve_ms()
         if solve is not None:
             parts.append(f"{self.solver.name} {solve[0]:.2f} ms" + (f" (p99 {solve[1]:.2f})" if self.stopped else ""))
