@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from modpack.modules.base import tracker as tracking
 from modpack.modules.base.frames import PhoneGeometry, phone_pose, upright
@@ -66,10 +68,57 @@ def test_no_base_state_publishes_nothing():
 def test_turn_in_place_is_a_pure_rotation_of_the_target():
     tr = tracking.OperatorTracker(GEOMETRY, timeout=0.1)
     base = np.array([0.5, -0.5, 1.0])
-    for i, yaw in enumerate(np.linspace(0, 3.0, 50)):
+    for i, yaw in enumerate(np.linspace(0, 2.5, 50)):  # 2.55 rad/s: under the 3 rad/s jump limit
         out = tr.update(i * 0.02 + 0.001, sample(i * 0.02, 0.0, yaw, seq=i), base)
         assert np.allclose(out.target[:2], base[:2], atol=1e-9)
         assert math.remainder(out.target[2] - 1.0 - yaw, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_tracking_jump_holds_the_base_and_re_references():
+    """Issue 16: with the thumb held, a 50 m jump of the tracked phone drove the base 0.39 m at
+    up to 0.44 m/s before it re-referenced. Now the jump's pose holds and the next one
+    re-references: the base never follows it."""
+    tr = tracking.OperatorTracker(GEOMETRY, timeout=0.1)
+    base = np.zeros(3)
+    targets, states = [], []
+    for i in range(120):  # walk at 0.3 m/s; at 1 s the tracking jumps 50 m ahead (and stays there)
+        t = i / 60
+        x = 0.3 * t + (50.0 if t >= 1.0 else 0.0)
+        out = tr.update(t + 0.001, sample(t, x, seq=i), base)
+        targets.append(out.target.copy())
+        states.append(out.state)
+        base = out.target.copy()  # a perfect follower
+    assert states.count(tracking.JUMP) == 1 and tr.jumps == 1 and tr.references == 2
+    steps = np.linalg.norm(np.diff(np.array(targets)[:, :2], axis=0), axis=1)
+    assert steps.max() < 0.3 / 60 + 1e-9  # never more than the operator's own walking step
+    assert targets[-1][0] == pytest.approx(0.3 * 119 / 60 - 1 / 60 * 0.3, abs=0.006)  # one step lost, 50 m not taken
+
+
+@pytest.mark.parametrize("speed,turn_rate,jump", [
+    (1.9, 0.0, False), (2.2, 0.0, True), (0.0, 2.9, False), (0.0, 3.2, True), (1.0, 1.0, False)])
+def test_a_jump_is_faster_than_a_person_walks_or_turns(speed, turn_rate, jump):
+    tr = tracking.OperatorTracker(GEOMETRY, timeout=0.1, max_speed=2.0, max_turn_rate=3.0)
+    base = np.zeros(3)
+    for i in range(30):  # steady at 60 Hz, timed on the phone's XR clock
+        t = i / 60
+        out = tr.update(t + 0.001, sample(t, speed * t, turn_rate * t, seq=i), base)
+    assert (tr.jumps > 0) == jump
+
+
+@settings(max_examples=200, deadline=None)
+@given(dt=st.floats(0.005, 0.2), dx=st.floats(-5.0, 5.0), dyaw=st.floats(-1.0, 1.0))
+def test_the_base_target_never_moves_faster_than_the_limits_allow(dt, dx, dyaw):
+    """Between two poses the target moves by at most what max_speed and max_turn_rate allow in
+    their XR time apart: a faster change holds instead."""
+    assume(abs(abs(dx) / dt - 2.0) > 1e-6 and abs(abs(dyaw) / dt - 3.0) > 1e-6)  # not on the limit itself
+    tr = tracking.OperatorTracker(GEOMETRY, timeout=1.0, max_speed=2.0, max_turn_rate=3.0)
+    base = np.zeros(3)
+    first = tr.update(0.001, sample(0.0, 0.0, seq=1), base)
+    second = tr.update(dt + 0.001, sample(dt, dx, dyaw, seq=2), first.target)
+    moved = np.linalg.norm(second.target[:2] - first.target[:2])
+    turned = abs(math.remainder(second.target[2] - first.target[2], 2 * math.pi))
+    assert moved <= 2.0 * dt + 1e-9 and turned <= 3.0 * dt + 1e-9
+    assert (second.state == tracking.JUMP) == (abs(dx) / dt > 2.0 or abs(dyaw) / dt > 3.0)
 
 
 def _msg(**kw):

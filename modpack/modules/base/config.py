@@ -30,6 +30,8 @@ class ScriptedPhoneConfig:
 class BaseModuleConfig:
     rate_hz: float = 60.0  # Hz, base target publication; [10, 500]
     timeout: float = 0.1  # s, no phone pose for this long and the base target becomes the base's pose; (0, 2]
+    max_operator_speed: float = 2.0  # m/s, the tracked operator moving faster than this between two poses is a tracking jump: the base holds and re-references; (0, 20]
+    max_operator_turn_rate: float = 3.0  # rad/s, as max_operator_speed for turning; (0, 50]
     device_model: str = "iphone17"  # phone model, selects the device offset p_d from the table (`modpack calibrate webxr --list-models`)
     device_offset: Optional[List[float]] = None  # m, p_d override (x, y, z in the device frame: x out of the rear camera, y screen-left, z screen-up), each in [-0.5, 0.5]; null uses the table
     mount_rotation: List[float] = field(default_factory=lambda: [90.0, 0.0, 180.0])  # deg, R_m: the mount frame (operator axes) in the device frame, intrinsic x-y-z Euler angles, 3 values, each in [-360, 360]; default: landscape, rear camera facing backward

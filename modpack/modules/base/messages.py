@@ -22,6 +22,8 @@ class BaseTeleop(Message):
     pose_rate_hz: phone poses received per second over the last second.
     phone_rtt_ms: round trip measured by the phone page; -1 if unknown.
     references: how many times the session was (re)referenced to the base pose.
+    jumps: tracking jumps held (the tracked operator faster than modules.base.max_operator_speed
+      or max_operator_turn_rate between two poses).
     """
 
     state: str
@@ -32,3 +34,4 @@ class BaseTeleop(Message):
     pose_rate_hz: float
     phone_rtt_ms: float
     references: int
+    jumps: int

@@ -36,6 +36,7 @@ ROBOT_STATES = {
     tracking.RELEASED: ("released", "holding (deadman released)"),
     tracking.STALE: ("stale", "holding (no pose)"),
     tracking.WAITING: ("waiting", "holding (waiting for poses)"),
+    tracking.JUMP: ("stale", "holding (tracking jumped)"),
     tracking.NO_BASE: ("waiting", "waiting for the robot"),
 }
 
@@ -113,7 +114,8 @@ class BaseModule(Module):
         self.base_sub = self.bus.subscribe(keys.BASE_STATE, BaseState)
         self.cmd_pub = self.bus.publisher(keys.BASE_COMMAND, BaseCommand)
         self.teleop_pub = self.bus.publisher(TELEOP_STREAM, BaseTeleop)
-        self.tracker = tracking.OperatorTracker(self.loaded.geometry, float(mcfg.timeout))
+        self.tracker = tracking.OperatorTracker(self.loaded.geometry, float(mcfg.timeout),
+                                                float(mcfg.max_operator_speed), float(mcfg.max_operator_turn_rate))
 
         if self.scripted:
             local = f"wss://127.0.0.1:{int(mcfg.port)}/ws"
@@ -153,7 +155,7 @@ class BaseModule(Module):
             state=out.state, drive=bool(sample is not None and sample.drive and out.state == tracking.DRIVING),
             target=EMPTY if out.target is None else np.asarray(out.target, float), operator=operator,
             pose_age=-1.0 if out.age is None else float(out.age), pose_rate_hz=self.inbox.rate(now),
-            phone_rtt_ms=float(rtt), references=self.tracker.references))
+            phone_rtt_ms=float(rtt), references=self.tracker.references, jumps=self.tracker.jumps))
         self._last = (out, now)
         if self.phone is not None and self.phone.poll() is not None:
             raise FatalError(f"the scripted phone exited (code {self.phone.returncode}): {self._phone_error()}")
@@ -181,6 +183,10 @@ class BaseModule(Module):
     def status(self) -> str:
         if self._last is None:
             return "starting"
+        jumps = self.tracker.jumps
+        return self._state_status() + (f"; {jumps} tracking jump{'s' if jumps != 1 else ''} held" if jumps else "")
+
+    def _state_status(self) -> str:
         out, now = self._last
         if out.state == tracking.DRIVING:
             rate = self.inbox.rate(now)

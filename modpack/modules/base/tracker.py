@@ -3,8 +3,12 @@
 - No pose for `timeout` (stale: Wi-Fi drop, tracking lost, page closed): the target is the
   base's current pose, so the base stops where it is.
 - Deadman released: the same.
-- The first fresh, held pose after either takes a new reference (session pose <-> current
-  base pose), so the base never jumps when driving resumes.
+- A tracking jump (the tracked operator moving faster than a person walks or turns, measured
+  between two consecutive poses on the phone's own XR clock: ARKit relocalising, a glitch):
+  the same, for that pose, and the next pose takes a new reference. The base never follows a
+  jump; `jumps` counts them.
+- The first fresh, held pose after any of these takes a new reference (session pose <->
+  current base pose), so the base never jumps when driving resumes.
 """
 
 from __future__ import annotations
@@ -14,13 +18,14 @@ from typing import Optional
 
 import numpy as np
 
-from modpack.modules.base.frames import PhoneGeometry, Pose, Reference, operator_pose
+from modpack.modules.base.frames import PhoneGeometry, Pose, Reference, heading, operator_pose
 from modpack.modules.base.protocol import PoseSample
 
 WAITING = "waiting for phone"
 STALE = "stale: holding"
 RELEASED = "released: holding"
 DRIVING = "driving"
+JUMP = "tracking jump: holding"
 NO_BASE = "waiting for robot state"
 
 
@@ -33,13 +38,35 @@ class TrackerOutput:
 
 
 class OperatorTracker:
-    def __init__(self, geometry: PhoneGeometry, timeout: float):
+    def __init__(self, geometry: PhoneGeometry, timeout: float, max_speed: float = 2.0, max_turn_rate: float = 3.0):
         self.geometry = geometry
         self.timeout = float(timeout)
+        self.max_speed = float(max_speed)  # m/s, faster than this between two poses is a jump
+        self.max_turn_rate = float(max_turn_rate)  # rad/s, as max_speed for the heading
         self.reference: Optional[Reference] = None
         self.state = WAITING
         self.references = 0  # how many times a reference was taken
+        self.jumps = 0  # tracking jumps held
         self.ever_fresh = False
+        self._previous: Optional[tuple[PoseSample, Pose]] = None  # the last fresh pose looked at
+
+    def _is_jump(self, sample: PoseSample, operator: Pose) -> bool:
+        """Did the operator move faster than a person can since the previous pose? Timed on the
+        phone's XR clock (network jitter does not bunch it up); a new connection or a pose
+        already seen is no evidence."""
+        previous, self._previous = self._previous, (sample, operator)
+        if previous is None:
+            return False
+        before, pose_before = previous
+        if before.connection != sample.connection or before.seq == sample.seq:
+            return False
+        dt = (sample.xr_time - before.xr_time) / 1e3
+        if not dt > 0:
+            dt = sample.arrival - before.arrival
+        dt = max(dt, 1e-3)
+        speed = float(np.linalg.norm((operator.p - pose_before.p)[:2])) / dt
+        turn = abs(float(np.angle(np.exp(1j * (heading(operator.R) - heading(pose_before.R)))))) / dt
+        return speed > self.max_speed or turn > self.max_turn_rate
 
     def update(self, now: float, sample: Optional[PoseSample], base_pose: Optional[np.ndarray]) -> TrackerOutput:
         age = None if sample is None else now - sample.arrival
@@ -54,6 +81,11 @@ class OperatorTracker:
             return TrackerOutput(base_pose.copy(), self.state, None, age)
         self.ever_fresh = True
         operator = operator_pose(sample.position, sample.orientation, self.geometry)
+        if self._is_jump(sample, operator):
+            self.jumps += 1
+            self.reference = None
+            self.state = JUMP
+            return TrackerOutput(base_pose.copy(), self.state, operator, age)
         if not sample.drive:
             self.reference = None
             self.state = RELEASED
