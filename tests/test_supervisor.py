@@ -160,7 +160,7 @@ def test_malformed_reports_on_the_bus_are_counted_and_ignored(port):
     report = Supervisor(_cfg(port), _specs(), on_tick=spoof).run(duration=2.0)
     assert report.ok, report.failures
     assert {stream: n for stream, (n, _) in report.ignored.items()} == {BRIDGE_STATUS: 3, f"{STATS_PREFIX}/*": 3}
-    assert "BridgeStatus.report: JSON at left_arm" in report.ignored[BRIDGE_STATUS][1]
+    assert "BridgeStatus.report: JSON" in report.ignored[BRIDGE_STATUS][1] and "got `int`" in report.ignored[BRIDGE_STATUS][1]
     assert "bridge" not in report.stats and report.bridge == {}  # neither reached a table
     text = _render(summary(report))
     assert "ignored malformed messages" in text and "bridge/status 3" in text and "ticker" in text

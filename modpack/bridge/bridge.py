@@ -9,7 +9,6 @@ gates, steps the follower at `robot.bridge.rate_hz` and publishes `state/<group>
 
 from __future__ import annotations
 
-import json
 import time
 
 from modpack.bridge.follower import Follower
@@ -19,6 +18,7 @@ from modpack.bus.messages import BaseCommand, BaseState, BridgeStatus, CameraFra
 from modpack.robots.model import RobotModel
 from modpack.runtime import registry
 from modpack.runtime.process import LoopProcess
+from modpack.bus.reports import to_json
 
 STATUS_PERIOD = 0.1  # s between bridge/status reports
 
@@ -113,7 +113,7 @@ class Bridge(LoopProcess):
         for key, msg in self.follower.messages(now):
             self.follower_pubs[key].put(msg)
         if now >= self._next_status:
-            self.status_pub.put(BridgeStatus(report=json.dumps(self.report())))
+            self.status_pub.put(BridgeStatus(report=to_json(self.report())))
             self._next_status = now + STATUS_PERIOD
 
     def _publish_state(self, state) -> None:

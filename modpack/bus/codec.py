@@ -11,9 +11,9 @@ Arrays decode as read-only views on the received buffer (no copy). Anything that
 parse, or carries another type id, raises `DecodeError`; the subscriber counts it and moves on.
 
 A string field that carries JSON names its schema in the class's `JSON` table (field -> a type
-pydantic validates, such as a model or `dict[str, Model]`): a message whose JSON does not match
-it (strictly: no "5" for 5) is a `DecodeError` too, so what a consumer reads is well formed. An
-empty string passes (a message with nothing to report this time).
+msgspec validates, such as a Struct or `dict[str, Struct]`; see modpack.bus.reports): a message
+whose JSON does not match it (strictly: no "5" for 5, no NaN) is a `DecodeError` too, so what a
+consumer reads is well formed. An empty string passes (nothing to report this time).
 """
 
 from __future__ import annotations
@@ -174,12 +174,12 @@ class _Codec:
         self.arrays_only = all(d is _array_decoder for d in self.decoders)
         self.json_checks = []
         if cls.JSON:
-            from pydantic import TypeAdapter
+            import msgspec
 
             for name, schema in cls.JSON.items():
                 if hints.get(name) is not str:
                     raise TypeError(f"{cls.__name__}.{name}: a JSON field must be a str")
-                self.json_checks.append((name, TypeAdapter(schema)))
+                self.json_checks.append((name, msgspec.json.Decoder(schema)))
 
     def encode(self, msg: Message) -> list:
         out: list = [HEADER.pack(self.cls.TYPE_ID, msg.seq, msg.stamp)]
@@ -209,9 +209,9 @@ class _Codec:
             raise DecodeError(f"{self.cls.__name__}: {err}") from None
         if pos != len(buf):
             raise DecodeError(f"{self.cls.__name__}: {len(buf) - pos} trailing bytes")
-        for name, adapter in self.json_checks:
+        for name, decoder in self.json_checks:
             if values[name]:
-                _check_json(self.cls, name, adapter, values[name])
+                _check_json(self.cls, name, decoder, values[name])
         if self.arrays_only:
             self._remember(buf, values)
         return self.cls(**values, seq=seq, stamp=stamp)
@@ -234,15 +234,13 @@ class _Codec:
         self._plans[len(buf)] = (heads, arrays)
 
 
-def _check_json(cls: type, name: str, adapter, text: str) -> None:
-    from pydantic import ValidationError
+def _check_json(cls: type, name: str, decoder, text: str) -> None:
+    import msgspec
 
     try:
-        adapter.validate_json(text, strict=True)
-    except ValidationError as err:
-        first = err.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "(top)"
-        raise DecodeError(f"{cls.__name__}.{name}: JSON at {where}: {first['msg']}") from None
+        decoder.decode(text)
+    except (msgspec.ValidationError, msgspec.DecodeError) as err:
+        raise DecodeError(f"{cls.__name__}.{name}: JSON {err}") from None
 
 
 _CODECS: dict[type, _Codec] = {}

@@ -19,7 +19,7 @@ from modpack.leader.catalog import Servo
 from modpack.leader.selection import Choice
 
 if TYPE_CHECKING:
-    from modpack.leader.generate import LeaderArm
+    from modpack.leader.generator import LeaderArm
 
 # Dynamixel X-series Operating Mode(11) values.
 OPERATING_MODES = {"current": 0, "position": 3, "current_based_position": 5}

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 from modpack.leader.selection import Choice
 
 if TYPE_CHECKING:
-    from modpack.leader.generate import LeaderArm
+    from modpack.leader.generator import LeaderArm
 
 
 def _margin(usable: float, haptic: float, gravity: float) -> str:

@@ -8,20 +8,18 @@ from __future__ import annotations
 
 from typing import Any, Optional
 
-from pydantic import NonNegativeInt
-
 from modpack.bus.codec import Message, message
-from modpack.bus.reports import Report
+from modpack.bus.reports import Count, Report
 
 
 class WrittenStream(Report):
     """One stream's figures in a writer's report."""
 
-    rows: NonNegativeInt  # rows received this episode (written + buffered)
-    written: NonNegativeInt
-    gaps: NonNegativeInt
+    rows: Count  # rows received this episode (written + buffered)
+    written: Count
+    gaps: Count
     stalled: bool
-    stalls: NonNegativeInt
+    stalls: Count
     rate_hz: Optional[float]
 
 
@@ -45,12 +43,13 @@ class RecorderReport(Report):
     dataset: str
     elapsed_s: Optional[float]
     done: list[dict[str, Any]]
-    disk_free_gb: float
+    disk_free_gb: Optional[float]  # null until measured
     message: str
     writers: dict[str, dict[str, Any]]
     streams: dict[str, WrittenStream]
-    unattended: Optional[NonNegativeInt]  # episodes=N of an unattended run; null: the operator starts and stops them
+    unattended: Optional[Count]  # episodes=N of an unattended run; null: the operator starts and stops them
     done_reason: str
+
 
 CONTROL_STREAM = "record/control"
 EPISODE_STREAM = "record/episode"

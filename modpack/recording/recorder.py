@@ -23,6 +23,7 @@ from modpack.recording.messages import (CONTROL_STREAM, EPISODE_STREAM, STATUS_S
 from modpack.recording.metadata import episode_metadata
 from modpack.recording.sim_episodes import SimEpisodes
 from modpack.runtime.process import FatalError, LoopProcess
+from modpack.bus.reports import to_json
 
 STATUS_PERIOD = 0.25  # s between status reports
 RESEND_PERIOD = 0.5  # s between repeats of an episode event no writer has answered yet
@@ -279,7 +280,7 @@ class Recorder(LoopProcess):
                   "writers": {n: {"state": self.writer_reports.get(n, {}).get("state", "starting"),
                                   "alive": self.writer_alive.get(n, True)} for n in self.writer_names},
                   "streams": streams, "unattended": self.unattended, "done_reason": self.done_reason}
-        self.status_pub.put(RecorderStatus(report=json.dumps(report)))
+        self.status_pub.put(RecorderStatus(report=to_json(report)))
 
     def status(self) -> str:
         if self.state == "recording":

@@ -8,7 +8,6 @@ the main recorder's `open` and this writer hearing of it are not lost.
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from collections import deque
@@ -18,6 +17,7 @@ from typing import Optional
 from modpack.recording.messages import EPISODE_STREAM, WRITER_PREFIX, EpisodeEvent, WriterStatus
 from modpack.recording.stream_writer import StreamWriteError, StreamWriter
 from modpack.runtime.process import LoopProcess, import_target
+from modpack.bus.reports import to_json
 
 PREBUFFER = 1.0  # s of arrivals kept while no episode is open
 CLOSE_GRACE = 0.25  # s after an episode's end before its last rows are taken as in
@@ -165,7 +165,7 @@ class Writer(LoopProcess):
                       "closed": list(self.closed), "streams": self._stream_report(now)}
             if self.state == "closed":
                 report["health"] = self.last_health
-            self.status_pub.put(WriterStatus(report=json.dumps(report)))
+            self.status_pub.put(WriterStatus(report=to_json(report)))
 
     def status(self) -> str:
         if self.state == "idle":

@@ -9,7 +9,6 @@ second, and on SIGTERM/SIGINT (or an exception) tears down in a `finally:`.
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import signal
 import sys
@@ -25,6 +24,7 @@ from modpack.bus.keys import STATS_PREFIX
 from modpack.bus.messages import ProcessStats
 from modpack.runtime.pacing import RatePacer
 from modpack.runtime.realtime import Realtime
+from modpack.bus.reports import to_json
 
 STATS_PERIOD = 0.5  # s between ProcessStats messages
 READY = b"ready"  # what a worker sends the supervisor when its setup is done
@@ -260,6 +260,6 @@ def _publish_stats(pub, loop: LoopProcess, pacer: RatePacer, bus: Bus, now: floa
         period_err_p99_ms=pacer.period_error_ms(99),
         overruns=pacer.overruns,
         ticks=pacer.ticks,
-        streams=json.dumps(streams),
+        streams=to_json(streams),
         status=("final: " if final else "") + loop.status() + _realtime_note(loop),
     ))

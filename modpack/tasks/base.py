@@ -9,7 +9,6 @@ task only through the registry.
 
 from __future__ import annotations
 
-import json
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
@@ -19,6 +18,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from modpack.config.ranges import numbers, problem
+from modpack.bus.reports import to_json
 
 
 class TaskConfigError(ValueError):
@@ -121,6 +121,6 @@ class SimTask(ABC):
         """Privileged object poses (name -> x, y, z, qw, qx, qy, qz, world frame) for an expert."""
 
     def report(self, scene) -> str:
-        return json.dumps({"task": self.name, "seed": self.seed,
+        return to_json({"task": self.name, "seed": self.seed,
                            "scenario": self.current.as_dict() if self.current else {},
                            "success": bool(self.success(scene)), "objects": self.objects(scene)})

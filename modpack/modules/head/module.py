@@ -13,7 +13,6 @@ real one.
 
 from __future__ import annotations
 
-import json
 import math
 import multiprocessing as mp
 import queue
@@ -34,6 +33,7 @@ from modpack.modules.head.video import HeadVideo, VideoError, head_cameras
 from modpack.modules.module import Module
 from modpack.robots.model import RobotModel, RobotModelError
 from modpack.runtime.process import FatalError
+from modpack.bus.reports import to_json
 
 STATUS_PERIOD = 0.5  # s between head/status reports
 SCRIPTED_START_TIMEOUT = 30.0  # s for the scripted headset to listen, at least (bus.ready_timeout if longer)
@@ -231,7 +231,7 @@ class HeadModule(Module):
         ))
         if now >= self._next_status:
             self._next_status = now + STATUS_PERIOD
-            self.status_pub.put(HeadStatus(report=json.dumps(self.report(now))))
+            self.status_pub.put(HeadStatus(report=to_json(self.report(now))))
 
     def _action(self, solution) -> np.ndarray:
         if self.representation == self.solver.name:
