@@ -55,9 +55,15 @@ class Harness:
     def base_pose(self) -> np.ndarray:
         return self.measured().base_pose
 
+    def stamped(self, msg):
+        """`msg` numbered, stamped and named as a publisher on the bus would send it."""
+        self.seq = getattr(self, "seq", 0) + 1
+        msg.seq, msg.stamp, msg.source = self.seq, self.now, "test@harness"
+        return msg
+
     def offer(self, group: str, position, gripper=()) -> bool:
         msg = JointCommand(position=np.asarray(position, float), gripper=np.asarray(gripper, float))
-        return self.bridge.gates[group].offer(msg, self.now)
+        return self.bridge.gates[group].offer(self.stamped(msg), self.now)
 
     def close(self):
         self.bridge.teardown()
@@ -174,13 +180,13 @@ def test_base_rejects_nan_and_clamps_distance(harness):
     _reset(h)
     gate = h.bridge.base_gate
     pose = h.base_pose.copy()
-    assert not gate.offer(BaseCommand(x=float("nan"), y=0.0, yaw=0.0), pose, h.now)
+    assert not gate.offer(h.stamped(BaseCommand(x=float("nan"), y=0.0, yaw=0.0)), pose, h.now)
     h.tick(100)
     np.testing.assert_allclose(h.base_pose, pose, rtol=0, atol=1e-9)  # (a physics base holds to rounding)
     base_cfg = h.cfg.robot.base
     prev = pose.copy()
     for _ in range(200):
-        gate.offer(BaseCommand(x=100.0, y=0.0, yaw=0.0), h.base_pose, h.now)
+        gate.offer(h.stamped(BaseCommand(x=100.0, y=0.0, yaw=0.0)), h.base_pose, h.now)
         f = h.tick()
         speed = np.hypot(*(f.base_pose[:2] - prev[:2])) / DT
         assert speed <= base_cfg.max_linear_velocity * (1 + 1e-9)

@@ -3,8 +3,10 @@ over the bus to a running bridge."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -67,6 +69,96 @@ def test_bad_commands_over_the_bus_never_move_the_follower(port):
     assert seen["moved"] == 0.0
     assert report.bridge["left_arm"]["rejected"] == 200
     assert report.bridge["left_arm"]["accepted"] == 0
+
+
+def test_replayed_stale_and_forged_commands_never_move_the_follower(port):
+    """Issue 16: a command captured off cmd/left_arm and replayed 500 times during a run was
+    accepted 500/500 and the follower went back to the replayed pose; stamps of 0 s and +1e6 s
+    were accepted; forged sequence numbers pushed the dropped counter to 483,999,780,080.
+    Here the operator (the test's own bus session) drives the arm to A, then to B and holds it
+    there, while an attacker with a raw zenoh session replays the captured A command (its
+    bytes and its sender's name), sends it under its own name, and forges stamps and numbers."""
+    import zenoh
+
+    from modpack.bus import codec
+    from modpack.bus.session import zenoh_config
+
+    cfg = compose(["robot=arx5", f"bus.listen=[tcp/127.0.0.1:{port}]"])
+    seen: dict = {}
+
+    def attack(sup: Supervisor) -> None:
+        if sup.phase != "running" or seen.get("done"):
+            return
+        seen["done"] = True
+        settings = BusSettings(robot="arx5", listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
+        with Bus(settings, "operator") as bus:
+            state = bus.subscribe("state/left_arm", JointState)
+            cmd = bus.publisher("cmd/left_arm", JointCommand)
+            raw = zenoh.open(zenoh_config(settings))
+            captured = []
+            key = bus.key("cmd/left_arm")
+            tap = raw.declare_subscriber(key, lambda s: captured.append((s.payload.to_bytes(), s.attachment.to_bytes())))
+            wait_for(lambda: state.latest is not None)
+            wait_for(lambda: cmd._pub.matching_status.matching)
+            home = np.asarray(state.latest.position).copy()
+            a, b = home.copy(), home.copy()
+            a[0] += 0.3
+            b[0] -= 0.3
+
+            def drive(target, seconds):
+                until = time.monotonic() + seconds
+                while time.monotonic() < until:
+                    cmd.put(JointCommand(position=target, gripper=np.array([0.01])))
+                    time.sleep(0.01)
+
+            drive(a, 2.0)  # the operator drives to A (0.3 rad at the joint's speed limit) ...
+            payload, source = captured[-1]  # ... and the attacker keeps a copy of a command to A
+            drive(b, 2.5)  # then to B
+            seen["at_b"], seen["b"] = float(np.asarray(state.latest.position)[0]), float(b[0])
+            forged = JointCommand(position=a, gripper=np.array([0.01]))
+            stop = threading.Event()
+            worst = [0.0]
+
+            def watch():
+                while not stop.is_set():
+                    worst[0] = max(worst[0], abs(float(np.asarray(state.latest.position)[0]) - seen["at_b"]))
+                    time.sleep(0.002)
+
+            watcher = threading.Thread(target=watch, daemon=True)
+            watcher.start()
+            pub = raw.declare_publisher(key)
+            until = time.monotonic() + 2.0
+            sent = 0
+            while sent < 500 or time.monotonic() < until:  # the operator holds B meanwhile
+                cmd.put(JointCommand(position=b, gripper=np.array([0.01])))
+                if sent < 500:
+                    pub.put(payload, attachment=source)  # the capture, replayed as it was
+                    pub.put(payload, attachment=b"attacker@0000")  # the same under another name
+                    for seq, stamp in ((cmd.seq + 1, 0.0), (cmd.seq + 1, time.monotonic() + 1e6), (483_999_780_080 + sent, time.monotonic())):
+                        forged.seq, forged.stamp = seq, stamp
+                        pub.put(codec.encode(forged), attachment=source)
+                    sent += 1
+                time.sleep(0.004)
+            stop.set()
+            watcher.join(1)
+            seen["worst"] = worst[0]
+            wait_for(lambda: sup.bridge_report.get("left_arm", {}).get("rejected", 0) >= 500 * 3)
+            tap.undeclare()
+            pub.undeclare()
+            raw.close()
+        sup.request_stop("attack done")
+
+    sup = Supervisor(cfg, [ProcessSpec("bridge", "modpack.bridge.bridge:Bridge")], on_tick=attack)
+    report = sup.run(duration=60)
+    assert report.ok, report.failures
+    assert abs(seen["at_b"] - seen["b"]) < 0.02, seen  # the operator's commands got there ...
+    assert seen["worst"] < 0.02, seen  # ... and nothing the attacker sent moved it back toward A (0.6 rad away)
+    rejected = report.bridge["left_arm"]["rejected"]
+    assert rejected >= 500 * 3, report.bridge  # replay, second sender, stamp 0 (the others may land as one of these)
+    received = json.loads(report.stats["bridge"].streams)["received"]["cmd/left_arm"]
+    print(f"follower moved {seen['worst']:.4f} rad toward the replayed pose; bridge: {report.bridge['left_arm']}; "
+          f"cmd/left_arm dropped {received['dropped']}, out of order {received['out_of_order']}")
+    assert received["dropped"] < 50, received  # no forged number shows as loss
 
 
 def test_remote_bridge_over_explicit_endpoint(port):

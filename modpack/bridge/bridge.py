@@ -60,9 +60,10 @@ class Bridge(LoopProcess):
                            for name, c in self.cfg.robot.cameras.items() if c.depth}
         self.status_pub = bus.publisher(keys.BRIDGE_STATUS, BridgeStatus)
         for name, gate in self.gates.items():
-            bus.subscribe(keys.command_stream(name), JointCommand, self._joint_callback(gate))
+            # out of order too: the gate refuses it and counts it in the safety table
+            bus.subscribe(keys.command_stream(name), JointCommand, self._joint_callback(gate), out_of_order=True)
         if self.base_gate is not None:
-            bus.subscribe(keys.BASE_COMMAND, BaseCommand, self._on_base_command)
+            bus.subscribe(keys.BASE_COMMAND, BaseCommand, self._on_base_command, out_of_order=True)
 
     def _start_from_measured(self) -> None:
         """Setpoints at the measured state: nothing moves until a command says so."""

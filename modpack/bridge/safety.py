@@ -3,6 +3,8 @@
 - A command with a non-finite value or the wrong shape is rejected whole (counted, reason kept).
 - Joint targets are clamped to the joint limits (URDF narrowed by config); gripper targets
   to the gripper range; a base target to `max_target_distance` from the base.
+- A command that is replayed, out of order, stale or from a second sender is rejected
+  (modpack.bridge.freshness: its age is measured without trusting the other machine's clock).
 - A stream with no command for `command_timeout` (by arrival time, so clocks of other
   machines do not matter) holds: its target becomes the point where it can stop.
 - Each tick, the setpoint moves toward the target under velocity and acceleration limits
@@ -15,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from modpack.bridge.freshness import CommandFreshness
 from modpack.bus.messages import BaseCommand, JointCommand
 from modpack.robots.model import JointGroup
 
@@ -75,6 +78,7 @@ class JointCommandGate:
     def __init__(self, group: JointGroup, timeout: float):
         self.group = group
         self.timeout = timeout
+        self.freshness = CommandFreshness(timeout)
         self.counters = GateCounters()
         self._target: _Target | None = None
         self._gripper: _Target | None = None
@@ -84,6 +88,9 @@ class JointCommandGate:
 
     def offer(self, msg: JointCommand, now: float) -> bool:
         """Take a command if it is safe to; returns whether it was accepted."""
+        stale = self.freshness.check(msg.source, msg.seq, msg.stamp, now)
+        if stale:
+            return self._reject(stale)
         g = self.group
         position = np.asarray(msg.position, dtype=float)
         gripper = np.asarray(msg.gripper, dtype=float)
@@ -147,6 +154,7 @@ class BaseCommandGate:
 
     def __init__(self, base_cfg, timeout: float):
         self.timeout = timeout
+        self.freshness = CommandFreshness(timeout)
         self.max_distance = float(base_cfg.max_target_distance)
         self.counters = GateCounters()
         self._target: _Target | None = None
@@ -157,6 +165,11 @@ class BaseCommandGate:
         self.limiter = TrajectoryLimiter(vmax, amax)
 
     def offer(self, msg: BaseCommand, pose: np.ndarray, now: float) -> bool:
+        stale = self.freshness.check(msg.source, msg.seq, msg.stamp, now)
+        if stale:
+            self.counters.rejected += 1
+            self.counters.last_reject = stale
+            return False
         target = np.array([msg.x, msg.y, msg.yaw], dtype=float)
         if not np.all(np.isfinite(target)):
             self.counters.rejected += 1

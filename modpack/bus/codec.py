@@ -57,6 +57,9 @@ class Message:
     JSON: ClassVar[dict[str, Any]] = {}
     seq: int = dataclasses.field(default=0, kw_only=True)
     stamp: float = dataclasses.field(default=0.0, kw_only=True)
+    #: who sent it ("<process>@<zenoh session id>"), set by the receiving bus from the sample's
+    #: attachment; not part of the encoded message
+    source: str = dataclasses.field(default="", kw_only=True, compare=False, repr=False)
 
 
 _REGISTRY: dict[int, type[Message]] = {}
@@ -152,7 +155,7 @@ class _Codec:
         self.decoders: list[Callable] = []
         self._plans: dict[int, tuple] = {}  # message length -> layout (see _remember)
         for f in dataclasses.fields(cls):
-            if f.name in ("seq", "stamp"):
+            if f.name in ("seq", "stamp", "source"):
                 continue
             hint = hints[f.name]
             if hint is np.ndarray:

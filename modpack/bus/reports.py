@@ -48,6 +48,7 @@ class ReceivedStream(Report):
     mean_rate_hz: Optional[float]
     dropped: Count
     decode_errors: Count
+    out_of_order: Count = 0  # replayed, reordered or forged sequence numbers (not delivered)
 
 
 class StreamCounters(Report):

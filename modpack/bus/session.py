@@ -70,15 +70,24 @@ def zenoh_config(settings: BusSettings) -> "zenoh.Config":
 
 
 class StreamStats:
-    """Counters of one subscription: messages, rate, latency, sequence gaps, bad messages."""
+    """Counters of one subscription: messages, rate, latency, sequence gaps, bad messages.
+
+    Sequence numbers are followed per sender (`Message.source`): a message whose number is not
+    above its sender's last one (replayed, reordered) or jumps past MAX_GAP (no real loss is that
+    large: a forged number) is counted as out of order, is not counted as loss, and is not
+    followed."""
 
     WINDOW = 4096
+    MAX_GAP = 100_000  # messages; more than 3 minutes of a 500 Hz stream
+    MAX_SOURCES = 64  # senders followed at once (the oldest is forgotten)
 
     def __init__(self) -> None:
         self.dropped = 0
         self.decode_errors = 0
+        self.out_of_order = 0
         self.last_decode_error = ""  # why the latest bad message was refused
-        self.last_seq: Optional[int] = None
+        self.last_seq: Optional[int] = None  # of the latest message taken, whoever sent it
+        self._seq_by_source: dict[str, int] = {}
         self.latencies: deque[float] = deque(maxlen=self.WINDOW)
         self.arrivals = ArrivalTimes(self.WINDOW)
 
@@ -86,13 +95,26 @@ class StreamStats:
     def count(self) -> int:
         return self.arrivals.count
 
-    def record(self, msg: Message, now: float) -> None:
-        if self.last_seq is not None and msg.seq > self.last_seq + 1:
-            self.dropped += msg.seq - self.last_seq - 1
-        self.last_seq = msg.seq
+    def in_order(self, msg: Message) -> bool:
+        """Whether `msg` follows its sender's previous message (see the class docstring)."""
+        last = self._seq_by_source.get(msg.source)
+        return last is None or 0 < msg.seq - last <= self.MAX_GAP + 1
+
+    def record(self, msg: Message, now: float) -> bool:
+        """Count `msg`; False (and counted as out of order) when it is not in order."""
+        if not self.in_order(msg):
+            self.out_of_order += 1
+            return False
+        last = self._seq_by_source.pop(msg.source, None)
+        if last is not None:
+            self.dropped += msg.seq - last - 1
+        elif len(self._seq_by_source) >= self.MAX_SOURCES:
+            self._seq_by_source.pop(next(iter(self._seq_by_source)))
+        self._seq_by_source[msg.source] = self.last_seq = msg.seq
         self.arrivals.add(now)
         if msg.stamp > 0:
             self.latencies.append(now - msg.stamp)
+        return True
 
     def rate(self, now: float, window: float = 1.0) -> float:
         """Messages per second over the last `window` seconds."""
@@ -116,6 +138,7 @@ class StreamStats:
             "mean_rate_hz": None if mean is None else round(mean, 2),
             "dropped": self.dropped,
             "decode_errors": self.decode_errors,
+            "out_of_order": self.out_of_order,
         }
 
 
@@ -147,9 +170,9 @@ class Publisher(Generic[M]):
         parts[0] = codec.header(msg)
         size = codec.encoded_size(parts)
         if self._bus.settings.shared_memory and size >= self._bus.settings.shm_threshold:
-            self._pub.put(self._bus._shm_payload(parts, size))
+            self._pub.put(self._bus._shm_payload(parts, size), attachment=self._bus.source_id)
         else:
-            self._pub.put(b"".join(parts))
+            self._pub.put(b"".join(parts), attachment=self._bus.source_id)
         return msg
 
     def close(self) -> None:
@@ -159,12 +182,16 @@ class Publisher(Generic[M]):
 class Subscriber(Generic[M]):
     """Receives one message type on one stream; keeps the latest message and its stats.
 
-    `callback`, if given, runs on zenoh's thread for each message: keep it short.
+    `callback`, if given, runs on zenoh's thread for each message: keep it short. A message out
+    of order for its sender (StreamStats) is counted and dropped, unless `out_of_order=True`
+    hands it on too (the bridge, which refuses it itself and counts it in its safety table).
     """
 
-    def __init__(self, bus: "Bus", stream: str, msg_type: type[M], callback: Optional[Callable[[M], None]] = None):
+    def __init__(self, bus: "Bus", stream: str, msg_type: type[M], callback: Optional[Callable[[M], None]] = None,
+                 out_of_order: bool = False):
         self.stream = stream
         self.msg_type = msg_type
+        self.hand_on_out_of_order = out_of_order
         self.stats = StreamStats()
         self.latest: Optional[M] = None
         self._callback = callback
@@ -180,9 +207,17 @@ class Subscriber(Generic[M]):
             self.stats.decode_errors += 1
             self.stats.last_decode_error = str(err)
             return
+        attachment = sample.attachment
+        if attachment is not None:
+            msg.source = attachment.to_bytes().decode(errors="replace")
         with self._lock:
-            self.stats.record(msg, now)
-            previous, self.latest = self.latest, msg
+            taken = self.stats.record(msg, now)
+            if taken:
+                previous, self.latest = self.latest, msg
+        if not taken:
+            if self.hand_on_out_of_order and self._callback is not None:
+                self._callback(msg)
+            return
         if self._callback is not None:
             self._callback(msg)
         # The previous message (a frame holds its 0.9 MB buffer) is released only now, after
@@ -216,6 +251,8 @@ class Bus:
         self._publishers: list[Publisher] = []
         self._watchers: list = []
         self._token = self._session.liveliness().declare_token(self.key(f"{ALIVE_PREFIX}/{process}"))
+        #: sent with every message (the zenoh attachment): a receiver tells one sender from another
+        self.source_id = f"{process}@{self._session.info.zid()}".encode()
 
     # -- naming
     def key(self, stream: str) -> str:
@@ -227,8 +264,9 @@ class Bus:
         self._publishers.append(pub)
         return pub
 
-    def subscribe(self, stream: str, msg_type: type[M], callback: Optional[Callable[[M], None]] = None) -> Subscriber[M]:
-        sub = Subscriber(self, stream, msg_type, callback)
+    def subscribe(self, stream: str, msg_type: type[M], callback: Optional[Callable[[M], None]] = None,
+                  out_of_order: bool = False) -> Subscriber[M]:
+        sub = Subscriber(self, stream, msg_type, callback, out_of_order)
         self._subscribers.append(sub)
         return sub
 

@@ -80,7 +80,7 @@ def stream_table(stats: dict, final: bool, title: str = "streams") -> Table:
             age = st.get("age_ms")
             row.append(Text(fmt(age), style="red" if age is not None and age > 200 else ""))
         row += [fmt(st["latency_p50_ms"], ".3f"), fmt(st["latency_p99_ms"], ".3f"), str(st["dropped"]),
-                str(st["decode_errors"])]
+                str(st["decode_errors"] + st.get("out_of_order", 0))]  # bad: malformed, or out of order
         table.add_row(*row)
     return table
 
