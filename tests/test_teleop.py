@@ -36,6 +36,19 @@ def test_teleop_scripted_runs_and_summarises(robot, port):
     assert "FAILED" not in out
 
 
+def _client_settings(port: int) -> BusSettings:
+    return BusSettings(robot="arx5", listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
+
+
+def _left_arm_link(bus: Bus):
+    """(state subscription, command publisher) of the left arm, once the bridge is heard and hears."""
+    state = bus.subscribe("state/left_arm", JointState)
+    cmd = bus.publisher("cmd/left_arm", JointCommand)
+    wait_for(lambda: state.latest is not None)
+    wait_for(lambda: cmd._pub.matching_status.matching)  # the bridge's subscription is known here
+    return state, cmd
+
+
 def test_bad_commands_over_the_bus_never_move_the_follower(port):
     cfg = compose(["robot=arx5", f"bus.listen=[tcp/127.0.0.1:{port}]"])
     seen = {}
@@ -44,12 +57,8 @@ def test_bad_commands_over_the_bus_never_move_the_follower(port):
         if sup.phase != "running" or seen.get("done"):
             return
         seen["done"] = True
-        settings = BusSettings(robot="arx5", listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
-        with Bus(settings, "attacker") as bus:
-            state = bus.subscribe("state/left_arm", JointState)
-            cmd = bus.publisher("cmd/left_arm", JointCommand)
-            wait_for(lambda: state.latest is not None)
-            wait_for(lambda: cmd._pub.matching_status.matching)  # the bridge's subscription is known here
+        with Bus(_client_settings(port), "attacker") as bus:
+            state, cmd = _left_arm_link(bus)
             start = np.asarray(state.latest.position).copy()
             bad = [np.full(6, np.nan), np.array([np.inf, 0, 0, 0, 0, 0]), np.zeros(5), np.zeros(7)]
             for _ in range(50):
@@ -90,16 +99,13 @@ def test_replayed_stale_and_forged_commands_never_move_the_follower(port):
         if sup.phase != "running" or seen.get("done"):
             return
         seen["done"] = True
-        settings = BusSettings(robot="arx5", listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
+        settings = _client_settings(port)
         with Bus(settings, "operator") as bus:
-            state = bus.subscribe("state/left_arm", JointState)
-            cmd = bus.publisher("cmd/left_arm", JointCommand)
             raw = zenoh.open(zenoh_config(settings))
             captured = []
             key = bus.key("cmd/left_arm")
             tap = raw.declare_subscriber(key, lambda s: captured.append((s.payload.to_bytes(), s.attachment.to_bytes())))
-            wait_for(lambda: state.latest is not None)
-            wait_for(lambda: cmd._pub.matching_status.matching)
+            state, cmd = _left_arm_link(bus)
             home = np.asarray(state.latest.position).copy()
             a, b = home.copy(), home.copy()
             a[0] += 0.3
