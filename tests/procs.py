@@ -110,3 +110,9 @@ class RealtimeProbe(LoopProcess):
 
     def status(self) -> str:
         return f"in force {self.seen}"
+
+
+class ControlTicker(Ticker):
+    """A Ticker that is a control loop (its stalls past bus.command_timeout are faults)."""
+
+    realtime = True

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -147,7 +148,8 @@ def test_malformed_reports_on_the_bus_are_counted_and_ignored(port):
             for _ in range(3):
                 bridge.put(BridgeStatus(report='{"left_arm": 5}'))
                 stats.put(ProcessStats(process="bridge", rate_hz=1.0, target_hz=1.0, period_err_p50_ms=0.0,
-                                       period_err_p99_ms=0.0, overruns=0, ticks=1, streams='{"sent": 5}', status="spoofed"))
+                                       period_err_p99_ms=0.0, gap_max_ms=0.0, stall_max_ms=0.0, control=False, overruns=0, ticks=1,
+                                       streams='{"sent": 5}', status="spoofed"))
             sent["at"] = time.monotonic()
         elif sup.ignored_messages():
             sent["live"] = _render(live_view(sup))
@@ -165,3 +167,51 @@ def test_malformed_reports_on_the_bus_are_counted_and_ignored(port):
     text = _render(summary(report))
     assert "ignored malformed messages" in text and "bridge/status 3" in text and "ticker" in text
     assert "ignored malformed messages" in sent.get("live", "")
+
+
+def test_a_stopped_process_is_shown_stalled_and_a_stalled_control_loop_is_a_fault(port):
+    """Issue 16: a process stopped with SIGSTOP for 1 s went unflagged (exit 0). Now the live
+    dashboard says it is stalled while it is, the summary says for how long, and a control loop
+    that paused longer than bus.command_timeout fails the run."""
+    from rich.console import Console
+
+    from modpack.runtime.dashboard import live_view, summary
+
+    specs = [ProcessSpec("control", "tests.procs:ControlTicker"), ProcessSpec("listener", "tests.procs:Listener")]
+    seen: dict = {}
+
+    def freeze(sup: Supervisor) -> None:
+        if sup.phase != "running":
+            return
+        now = time.monotonic()
+        if "stopped" not in seen and now - sup.started_at > 1.0:
+            for name in ("control", "listener"):
+                os.kill(sup.processes[name].pid, signal.SIGSTOP)
+            seen["stopped"] = now
+        elif "stopped" in seen and "resumed" not in seen:
+            if "control" in sup.stalls.overdue(now) and "live" not in seen:
+                console = Console(record=True, width=200)
+                console.print(live_view(sup))
+                seen["live"] = console.export_text()
+            if now - seen["stopped"] > 2.5:
+                for name in ("control", "listener"):
+                    os.kill(sup.processes[name].pid, signal.SIGCONT)
+                seen["resumed"] = now
+        elif "resumed" in seen and now - seen["resumed"] > 1.5:
+            sup.request_stop("scenario done")
+
+    report = Supervisor(_cfg(port), specs, on_tick=freeze).run(duration=30)
+    assert "stalled now: control (no report for" in seen.get("live", ""), seen.get("live")
+    assert set(report.stalls) == {"control", "listener"}, report.stalls
+    assert [f.process for f in report.failures] == ["control"]  # the listener is no control loop: shown, not a fault
+    assert re.fullmatch(r"its control loop stalled [23]\.\d\d s \(a control loop; budget bus\.command_timeout = 0\.1 s\)",
+                        report.failures[0].reason), report.failures[0].reason
+    assert report.stalls["listener"].startswith("stalled 2.") or report.stalls["listener"].startswith("stalled 3.")
+    console = Console(record=True, width=200)
+    console.print(summary(report))
+    assert "past the budget between two ticks: control stalled" in console.export_text()
+
+
+def test_an_unstopped_run_has_no_stall(port):
+    report = Supervisor(_cfg(port), [ProcessSpec("control", "tests.procs:ControlTicker")]).run(duration=2.0)
+    assert report.ok and report.stalls == {}, (report.failures, report.stalls)

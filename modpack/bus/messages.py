@@ -81,6 +81,9 @@ class ProcessStats(Message):
     target_hz: float
     period_err_p50_ms: float
     period_err_p99_ms: float
+    gap_max_ms: float  # the longest interval between two ticks since the previous report
+    stall_max_ms: float  # its longest part not spent waiting for a CPU, less one period (stopped, blocked)
+    control: bool  # a control loop (its stall past bus.command_timeout is a fault)
     overruns: int
     ticks: int
     streams: str

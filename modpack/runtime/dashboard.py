@@ -102,6 +102,10 @@ def live_view(sup: Supervisor) -> Group:
     parts = [header, process_table(sup.stats), stream_table(sup.stats, final=False)]
     if sup.bridge_report:
         parts.append(bridge_table(sup.bridge_report))
+    overdue = sup.stalls.overdue(time.monotonic())
+    if overdue:
+        parts.append(Text("stalled now: " + ", ".join(f"{p} (no report for {s:.1f} s)" for p, s in sorted(overdue.items())),
+                          style="bold red"))
     ignored = sup.ignored_messages()
     if ignored:
         parts.append(ignored_line(ignored))
@@ -125,6 +129,9 @@ def summary(report: RunReport) -> Group:
     ]
     if report.bridge:
         parts.append(bridge_table(report.bridge))
+    if report.stalls:
+        parts.append(Text("past the budget between two ticks: "
+                          + "; ".join(f"{p} {what}" for p, what in sorted(report.stalls.items())), style="yellow"))
     if report.ignored:
         parts.append(ignored_line(report.ignored))
     for f in report.failures:

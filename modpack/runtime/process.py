@@ -252,12 +252,16 @@ def _publish_stats(pub, loop: LoopProcess, pacer: RatePacer, bus: Bus, now: floa
         "received": {sub.stream: sub.stats.summary(now) for sub in bus.subscriptions()},
         "sent": {pub.stream: pub.seq for pub in bus.publications()},
     }
+    pauses = pacer.take_pauses()
     pub.put(ProcessStats(
         process=loop.name,
         rate_hz=pacer.measured_rate(),
         target_hz=pacer.rate_hz,
         period_err_p50_ms=pacer.period_error_ms(50),
         period_err_p99_ms=pacer.period_error_ms(99),
+        gap_max_ms=pauses[0] * 1e3,
+        stall_max_ms=pauses[1] * 1e3,
+        control=bool(loop.realtime),
         overruns=pacer.overruns,
         ticks=pacer.ticks,
         streams=to_json(streams),

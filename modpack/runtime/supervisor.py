@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 
 from modpack.bus import Bus, BusSettings
 from modpack.bus.keys import BRIDGE_STATUS, STATS_PREFIX
+from modpack.runtime.stalls import StallWatch
 from modpack.bus.messages import BridgeStatus, ProcessStats
 from modpack.runtime.ports import free_tcp_port
 from modpack.runtime.process import READY, SETUP, run_worker
@@ -49,6 +50,7 @@ class RunReport:
     stopped_by: str
     elapsed: float  # s from the moment every process was ready (or start-up ended) to the stop
     startup: Optional[float] = None  # s from the first spawn until every process was ready; None: never
+    stalls: dict = field(default_factory=dict)  # process -> how it stalled or paused past its budget (text)
     ignored: dict = field(default_factory=dict)  # stream -> (count, latest reason) of malformed messages the supervisor refused
 
     @property
@@ -85,6 +87,7 @@ class Supervisor:
         self.startup: Optional[float] = None  # s until every process was ready (set when they are)
         self._stop_reason: Optional[str] = None
         self.bus: Optional[Bus] = None  # the supervisor's own bus connection, while it runs (for on_tick)
+        self.stalls = StallWatch(cfg.bus.command_timeout)
 
     # -- signals
     def _on_signal(self, signum, frame) -> None:
@@ -96,6 +99,8 @@ class Supervisor:
     # -- bus callbacks
     def _on_stats(self, msg: ProcessStats) -> None:
         self.stats[msg.process] = msg
+        self.stalls.on_report(msg.process, msg.gap_max_ms, msg.stall_max_ms, msg.control, time.monotonic(),
+                              self.phase == "running")
 
     def _on_bridge_status(self, msg: BridgeStatus) -> None:
         try:
@@ -128,6 +133,7 @@ class Supervisor:
                 self.started_at = time.monotonic()
                 self.startup = self.started_at - spawned
                 self._monitor(duration)
+                self.failures += [Failure(p, reason) for p, reason in self.stalls.faults()]
         finally:
             self.phase = "stopping"
             self._stop_all()
@@ -139,7 +145,8 @@ class Supervisor:
             signal.signal(signal.SIGINT, old_int)
             signal.signal(signal.SIGTERM, old_term)
         return RunReport(dict(self.stats), list(self.failures), dict(self.bridge_report),
-                         self._stop_reason or "finished", time.monotonic() - self.started_at, self.startup, ignored)
+                         self._stop_reason or "finished", time.monotonic() - self.started_at, self.startup,
+                         self.stalls.report(), ignored)
 
     def ignored_messages(self) -> dict[str, tuple[int, str]]:
         """Stream -> (count, the latest reason) of the messages the supervisor's own subscriptions
