@@ -54,7 +54,7 @@ def test_scalars_round_trip_including_nan(x, y, yaw):
 @given(text=st.text(), n=st.integers(-(2**63), 2**63 - 1))
 def test_strings_and_ints(text, n):
     msg = ProcessStats(process=text, rate_hz=1.0, target_hz=2.0, period_err_p50_ms=0.0, period_err_p99_ms=0.0,
-                       gap_max_ms=0.0, stall_max_ms=0.0, control=False, overruns=n, ticks=0, streams='{"received": {}, "sent": {}}',
+                       gap_max_ms=0.0, stall_max_ms=0.0, stall_budget_s=1.0, control=False, overruns=n, ticks=0, streams='{"received": {}, "sent": {}}',
                        status="ok")
     out = codec.decode(ProcessStats, codec.encode(msg))
     assert out.process == text and out.overruns == n
@@ -90,7 +90,7 @@ def test_object_arrays_do_not_travel():
 # --------------------------------------------------------------------------- JSON fields
 def _stats(streams: str) -> bytes:
     return codec.encode(ProcessStats(process="bridge", rate_hz=500.0, target_hz=500.0, period_err_p50_ms=0.1,
-                                     period_err_p99_ms=0.2, gap_max_ms=2.0, stall_max_ms=0.0, control=True, overruns=0, ticks=10,
+                                     period_err_p99_ms=0.2, gap_max_ms=2.0, stall_max_ms=0.0, stall_budget_s=1.0, control=True, overruns=0, ticks=10,
                                      streams=streams, status="ok"))
 
 

@@ -148,7 +148,7 @@ def test_malformed_reports_on_the_bus_are_counted_and_ignored(port):
             for _ in range(3):
                 bridge.put(BridgeStatus(report='{"left_arm": 5}'))
                 stats.put(ProcessStats(process="bridge", rate_hz=1.0, target_hz=1.0, period_err_p50_ms=0.0,
-                                       period_err_p99_ms=0.0, gap_max_ms=0.0, stall_max_ms=0.0, control=False, overruns=0, ticks=1,
+                                       period_err_p99_ms=0.0, gap_max_ms=0.0, stall_max_ms=0.0, stall_budget_s=1.0, control=False, overruns=0, ticks=1,
                                        streams='{"sent": 5}', status="spoofed"))
             sent["at"] = time.monotonic()
         elif sup.ignored_messages():

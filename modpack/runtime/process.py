@@ -27,6 +27,8 @@ from modpack.runtime.realtime import Realtime
 from modpack.bus.reports import to_json
 
 STATS_PERIOD = 0.5  # s between ProcessStats messages
+OTHER_STALL_BUDGET = 1.0  # s a process that is no control loop may go without a tick
+BACKGROUND_STALL_BUDGET = 10.0  # s for bulk background work (a writer's flush or close blocks on the disk)
 READY = b"ready"  # what a worker sends the supervisor when its setup is done
 SETUP = b"setup"  # what the supervisor sends a worker when its turn to set up has come
 BACKGROUND_NICE = 0  # nice of background work (SCHED_BATCH alone: a fair share, but no preempting a loop on wake-up)
@@ -66,6 +68,15 @@ class LoopProcess:
         self.options = dict(options or {})  # per-process settings chosen by the supervisor
         self.rate_hz: float = 100.0
         self.realtime_requests: Realtime | None = None  # set by the worker for realtime loops
+
+    def stall_budget(self) -> float:
+        """How long (s) this loop may stall between two ticks before the summary shows it
+        (runtime/stalls.py): a control loop, bus.command_timeout (then it is a fault too);
+        bulk background work, which blocks on the disk by design, BACKGROUND_STALL_BUDGET;
+        any other, OTHER_STALL_BUDGET."""
+        if self.realtime:
+            return float(self.cfg.bus.command_timeout)
+        return BACKGROUND_STALL_BUDGET if self.background else OTHER_STALL_BUDGET
 
     def setup(self) -> None:
         """Connect devices and declare streams; the process is 'ready' when this returns."""
@@ -261,6 +272,7 @@ def _publish_stats(pub, loop: LoopProcess, pacer: RatePacer, bus: Bus, now: floa
         period_err_p99_ms=pacer.period_error_ms(99),
         gap_max_ms=pauses[0] * 1e3,
         stall_max_ms=pauses[1] * 1e3,
+        stall_budget_s=loop.stall_budget(),
         control=bool(loop.realtime),
         overruns=pacer.overruns,
         ticks=pacer.ticks,

@@ -87,7 +87,7 @@ class Supervisor:
         self.startup: Optional[float] = None  # s until every process was ready (set when they are)
         self._stop_reason: Optional[str] = None
         self.bus: Optional[Bus] = None  # the supervisor's own bus connection, while it runs (for on_tick)
-        self.stalls = StallWatch(cfg.bus.command_timeout)
+        self.stalls = StallWatch()
 
     # -- signals
     def _on_signal(self, signum, frame) -> None:
@@ -99,8 +99,8 @@ class Supervisor:
     # -- bus callbacks
     def _on_stats(self, msg: ProcessStats) -> None:
         self.stats[msg.process] = msg
-        self.stalls.on_report(msg.process, msg.gap_max_ms, msg.stall_max_ms, msg.control, time.monotonic(),
-                              self.phase == "running")
+        self.stalls.on_report(msg.process, msg.gap_max_ms, msg.stall_max_ms, msg.stall_budget_s, msg.control,
+                              time.monotonic(), self.phase == "running")
 
     def _on_bridge_status(self, msg: BridgeStatus) -> None:
         try:
