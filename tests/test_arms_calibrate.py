@@ -59,15 +59,18 @@ def test_pose_far_from_shown_is_refused(tmp_path):
 
 def test_cli_writes_the_file(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "calibrate", "arms", "robot=arx5", "--yes",
-                           f"modules.arms.calibration_dir={tmp_path}"], capture_output=True, text=True, timeout=120)
+                           "leader_arm.backend=sim", f"modules.arms.calibration_dir={tmp_path}"],
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert (tmp_path / "arx5_6dof.yaml").is_file()
     assert "offsets (quarter turns) [0, 0, 0, 0, 0, 0]" in proc.stdout
 
 
-def test_cli_real_backend_without_ports_is_one_line(tmp_path):
+@pytest.mark.parametrize("backend", ["leader_arm.backend=dynamixel", "leader_arm.backend=auto"])
+def test_cli_real_backend_without_ports_is_one_line(tmp_path, backend):
+    """operator=hardware (the default) means the real leader arms, whose ports have no default."""
     proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "calibrate", "arms", "robot=arx5", "--yes",
-                           "leader_arm.backend=dynamixel", f"modules.arms.calibration_dir={tmp_path}"],
+                           backend, f"modules.arms.calibration_dir={tmp_path}"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "set the serial port of left_arm" in proc.stderr

@@ -140,10 +140,14 @@ def test_phone_drives_the_base_and_stale_input_holds_it(tmp_path, port):
         assert c[0] - held[0] < 0.2 * (t - marks["resume"]) + 0.05, (t - marks["resume"], c, held)
     assert pose_at(marks["release"])[0] - held[0] > 0.02  # and drives on (0.2 m walked; an order of magnitude)
 
-    # Deadman released: hold where the base is. As for the drop, the check is "still for the
-    # last 0.3 s, and only braking after the release" rather than "still 0.6 s after it": a
-    # loaded machine runs the simulated base in slow motion (CI saw it 0.8 mm short of standing).
+    # Deadman released: hold where the base is: cmd/base is the base's current pose, and the base
+    # only brakes (0.02 m from walking speed) while the operator walks on 0.2 m. Not "still for
+    # the last 0.3 s": a loaded machine runs the simulated base in slow motion, so it may still
+    # be braking then (CI saw it 0.8 mm, then 0.15 mm, short of standing).
     assert any(s.startswith("released: holding") for t, s in log["status"] if t > marks["release"])
+    released = [(t, c) for t, c in log["cmd"] if marks["release"] + 0.3 < t < marks["end"]]
+    assert released
+    for t, c in released:
+        assert np.allclose(c, pose_at(t), atol=0.03)
     late = pose_at(marks["end"])
-    assert np.allclose(pose_at(marks["end"] - 0.3), late, atol=1e-4)
-    assert np.linalg.norm(late[:2] - pose_at(marks["release"])[:2]) < 0.1
+    assert np.linalg.norm(late[:2] - pose_at(marks["release"])[:2]) < 0.05

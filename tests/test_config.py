@@ -180,3 +180,37 @@ def test_head_basis_checked_at_compose_time():
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert "modules.head.basis is not a rotation" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("overrides,expected", [
+    # the README's own command, run as written: real leader arms, whose ports have no default
+    (["robot=arx5", "modules=[arms,base,head]"], "leader_arm.ports.left_arm is not set"),
+    (["robot=arx5", "modules=[arms]", "leader_arm.ports.left_arm=/dev/ttyUSB0"], "leader_arm.ports.right_arm is not set"),
+    (["robot=arx5", "modules=[head]"], "modules.head.headset_ip is not set"),
+    (["robot=arx5", "modules=[arms]", "operator=scripted", "leader_arm.backend=dynamixel"], "needs operator=hardware"),
+])
+def test_real_devices_need_their_addresses_before_anything_starts(overrides, expected):
+    from modpack.runtime.plan import MissingDevice, plan_teleop
+
+    with pytest.raises(MissingDevice, match=expected):
+        plan_teleop(compose(overrides))
+
+
+@pytest.mark.parametrize("overrides", [
+    ["robot=arx5", "modules=[arms,base,head]", "operator=scripted"],  # the emulators, a fake headset on loopback
+    ["robot=arx5", "modules=[arms,head]", "leader_arm.ports.left_arm=/dev/ttyUSB0", "leader_arm.ports.right_arm=/dev/ttyUSB1",
+     "modules.head.headset_ip=10.0.0.7"],
+    ["robot=arx5", "modules=[arms]", "leader_arm.backend=sim"],  # the emulator, chosen by name
+])
+def test_with_its_devices_named_a_run_is_planned(overrides):
+    from modpack.runtime.plan import plan_teleop
+
+    assert plan_teleop(compose(overrides))
+
+
+def test_the_readme_teleop_command_says_what_to_set_and_starts_nothing():
+    proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "teleop", "robot=arx5", "modules=[arms,base,head]"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert proc.stderr.strip().splitlines() == [proc.stderr.strip()] and "leader_arm.ports.left_arm" in proc.stderr
+    assert "processes:" not in proc.stdout  # nothing started

@@ -8,9 +8,9 @@ path: leader_arms://arx5_6dof
 follower: arx5
 dof: 6
 arms: [left_arm, right_arm]
-ports: {}
+ports: {left_arm: null, right_arm: null}  # serial port per arm (e.g. leader_arm.ports.left_arm=/dev/ttyUSB0); no default
 baudrate: 4000000
-backend: sim
+backend: auto  # real servos with operator=hardware, the emulator with operator=scripted
 # How the arm is generated; after changing anything here run `modpack leader generate robot=arx5`
 # (the files in leader_arms/arx5_6dof/ are its output, and a test checks they are current).
 generator:

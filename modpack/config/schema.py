@@ -137,9 +137,9 @@ class LeaderArmConfig:
     follower: str = MISSING  # robot option this leader arm replicates
     dof: int = MISSING  # joints per arm, gripper excluded; [1, 10]
     arms: List[str] = field(default_factory=lambda: ["left_arm", "right_arm"])  # follower joint groups driven, one leader each
-    ports: Dict[str, str] = field(default_factory=dict)  # serial port per arm (e.g. left_arm: /dev/ttyUSB0); empty for the emulator
+    ports: Dict[str, Optional[str]] = field(default_factory=dict)  # serial port per arm (e.g. left_arm: /dev/ttyUSB0); null: not set (no default); unused by the emulator
     baudrate: int = 4_000_000  # bit/s on the Dynamixel bus; one of 57600, 115200, 1000000, 2000000, 3000000, 4000000
-    backend: str = "sim"  # "sim" (Protocol 2.0 emulator on a pseudo-terminal) or "dynamixel" (real servos)
+    backend: str = "auto"  # "auto": the real servos with operator=hardware, the emulator with operator=scripted; or "sim" (Protocol 2.0 emulator on a pseudo-terminal) / "dynamixel" (real servos) to choose
     generator: LeaderGeneratorConfig = field(default_factory=LeaderGeneratorConfig)  # how `modpack leader generate` builds it
 
 

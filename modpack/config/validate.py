@@ -57,6 +57,8 @@ def _check_task_sim(task) -> None:
 def validate(cfg: DictConfig) -> None:
     _validate_robot(cfg.robot)
     check_numbers(cfg)
+    if cfg.leader_arm is not None:
+        check_choice("leader_arm.backend", cfg.leader_arm.backend, ("auto", "sim", "dynamixel"))
     if cfg.leader_arm is not None and cfg.leader_arm.baudrate not in DYNAMIXEL_BAUDRATES:
         _fail("leader_arm.baudrate", f"{cfg.leader_arm.baudrate} is not one of {', '.join(map(str, DYNAMIXEL_BAUDRATES))}")
     bus = cfg.bus

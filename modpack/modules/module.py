@@ -31,6 +31,13 @@ class Module(LoopProcess):
         return {}
 
     @classmethod
+    def missing_devices(cls, cfg) -> list[str]:
+        """What the config lacks to reach this module's real devices (with operator=hardware:
+        a serial port, the headset's address), one line each naming the field to set. The
+        stage says the first before anything starts; nothing has a default address."""
+        return []
+
+    @classmethod
     def calibration_files(cls, cfg) -> list[Path]:
         """Files this module reads its calibration from (whether or not they exist yet)."""
         return []

@@ -18,10 +18,16 @@ def _runs_process(cls) -> bool:
     return getattr(cls, "runs_process", True)
 
 
+class MissingDevice(ValueError):
+    """The config does not say how to reach a real device (str: the one line to show)."""
+
+
 def plan_teleop(cfg) -> list[ProcessSpec]:
     """Bridge first (unless it runs on the robot), then modules, then the scripted operator.
 
-    Raises registry.UnknownName for a module that has a config but no registered class.
+    Raises registry.UnknownName for a module that has a config but no registered class, and
+    MissingDevice for the first device an enabled module cannot reach (a serial port or the
+    headset's address is not set), before anything starts.
     """
     specs: list[ProcessSpec] = []
     if not cfg.robot.bridge.remote:
@@ -31,6 +37,9 @@ def plan_teleop(cfg) -> list[ProcessSpec]:
     owned: set[str] = set()
     for name in enabled_modules(cfg):
         cls = registry.modules.get(name)
+        missing = cls.missing_devices(cfg)
+        if missing:
+            raise MissingDevice(missing[0])
         owned.update(cls.drives(cfg))
         if _runs_process(cls):
             specs.append(ProcessSpec(name, f"{cls.__module__}:{cls.__qualname__}"))

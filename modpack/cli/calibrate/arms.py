@@ -38,11 +38,11 @@ def register(app: typer.Typer) -> None:
         except Exception as err:  # a missing or malformed motors.yaml
             raise fail(str(err).splitlines()[0]) from None
         emulator = None
-        if cfg.leader_arm.backend == "sim":
+        if arms_setup.leader_backend(cfg) == "sim":
             emulator, ports = calibrate.sim_ports(cfg)
         else:
             arm_names = arms_setup.leader_arms(cfg)
-            missing = [a for a in arm_names if not cfg.leader_arm.ports.get(a)]
+            missing = arms_setup.missing_ports(cfg)
             if missing:
                 raise fail(f"set the serial port of {', '.join(missing)}: leader_arm.ports.{missing[0]}=/dev/ttyUSB0")
             ports = {a: cfg.leader_arm.ports[a] for a in arm_names}

@@ -19,7 +19,7 @@ from modpack.recording.messages import CONTROL_STREAM, STATUS_STREAM, RecordCont
 from modpack.recording.plan import recorder_specs
 from modpack.robots.model import RobotModelError
 from modpack.runtime import dashboard, registry
-from modpack.runtime.plan import plan_teleop
+from modpack.runtime.plan import MissingDevice, plan_teleop
 from modpack.runtime.registry import UnknownName
 from modpack.runtime.supervisor import Supervisor
 
@@ -78,7 +78,7 @@ def register(app: typer.Typer) -> None:
             registry.followers.get(cfg.robot.bridge.backend)
             specs = plan_teleop(cfg)
             recording = recorder_specs(cfg)
-        except (UnknownName, RobotModelError) as err:
+        except (UnknownName, RobotModelError, MissingDevice) as err:
             raise fail(str(err)) from None
         dataset = layout.dataset_dir(cfg.record.root, cfg.task.name)
         settle_uncommitted(dataset, recover, discard)

@@ -11,7 +11,7 @@ from modpack.bus import BusError
 from modpack.cli.common import EXIT_FAILED, OVERRIDES_HELP, console, fail, load_config
 from modpack.robots.model import RobotModelError
 from modpack.runtime import dashboard, registry
-from modpack.runtime.plan import plan_teleop
+from modpack.runtime.plan import MissingDevice, plan_teleop
 from modpack.runtime.registry import UnknownName
 from modpack.runtime.supervisor import Supervisor
 
@@ -31,7 +31,7 @@ def register(app: typer.Typer) -> None:
             RobotModel(cfg.robot)  # a broken URDF or group fails here, before any process starts
             registry.followers.get(cfg.robot.bridge.backend)
             specs = plan_teleop(cfg)
-        except (UnknownName, RobotModelError) as err:
+        except (UnknownName, RobotModelError, MissingDevice) as err:
             raise fail(str(err)) from None
         if not specs:
             raise fail("nothing to run: the bridge is remote and no module or scripted operator is enabled")

@@ -57,6 +57,17 @@ class ArmsModule(Module):
         return {f"leader/{arm}": JointState for arm in arms_setup.leader_arms(cfg)}
 
     @classmethod
+    def missing_devices(cls, cfg) -> list[str]:
+        if cfg.leader_arm is None:
+            return []
+        backend = arms_setup.leader_backend(cfg)
+        if backend == "dynamixel" and cfg.operator.kind == "scripted":
+            return ["the scripted operator moves emulated leader arms: leader_arm.backend=dynamixel needs operator=hardware"]
+        return [f"leader_arm.ports.{arm} is not set: the serial port of the {arm} leader "
+                f"(e.g. leader_arm.ports.{arm}=/dev/ttyUSB0; leader_arm.backend=sim for the emulator)"
+                for arm in arms_setup.missing_ports(cfg)]
+
+    @classmethod
     def calibration_files(cls, cfg) -> list:
         from modpack.modules.arms.calibration import calibration_path
 
@@ -70,7 +81,7 @@ class ArmsModule(Module):
                              f"{list(cfg.leader_arm.arms) if cfg.leader_arm else []}")
         self.motors = arms_setup.load_leader(cfg)
         self.mappings, self.calibrations, self.calibration_note = arms_setup.arm_mappings(cfg, self.motors, self.arms)
-        backend = cfg.leader_arm.backend
+        backend = arms_setup.leader_backend(cfg)
         if backend == "sim":
             from modpack.leader.emulator import EmulatorProcess
 

@@ -98,13 +98,29 @@ def default_mapping(cfg, motors: LeaderMotors, arm: str) -> ArmMapping:
                       gripper_lower=g.lower if g else 0.0, gripper_upper=g.upper if g else 0.0)
 
 
+def leader_backend(cfg) -> str:
+    """"sim" (the emulator) or "dynamixel" (real servos): leader_arm.backend, where "auto" means
+    the real servos with operator=hardware and the emulator with operator=scripted."""
+    backend = str(cfg.leader_arm.backend)
+    if backend == "auto":
+        return "sim" if cfg.operator.kind == "scripted" else "dynamixel"
+    return backend
+
+
+def missing_ports(cfg) -> list[str]:
+    """The arms whose serial port the real leader arms need but the config does not give."""
+    if leader_backend(cfg) != "dynamixel":
+        return []
+    return [arm for arm in leader_arms(cfg) if not cfg.leader_arm.ports.get(arm)]
+
+
 def arm_mappings(cfg, motors: LeaderMotors, arms: list[str]) -> tuple[dict[str, ArmMapping], dict, str]:
     """Mappings per arm, the calibrations they came from, and a few words on the source."""
     a = cfg.modules.arms
     path = calibration.calibration_path(a.calibration_dir, motors.name)
     defaults = {arm: default_mapping(cfg, motors, arm) for arm in arms}
     if not path.is_file():
-        if cfg.leader_arm.backend == "dynamixel":
+        if leader_backend(cfg) == "dynamixel":
             raise ArmsConfigError(f"no calibration at {path}: run `modpack calibrate arms leader_arm={motors.name}` first")
         return defaults, {}, "uncalibrated (emulator mounting)"
     try:

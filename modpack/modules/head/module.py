@@ -58,6 +58,13 @@ class HeadModule(Module):
     def outputs(cls, cfg) -> dict[str, type]:
         return {TARGET_STREAM: HeadTarget}
 
+    @classmethod
+    def missing_devices(cls, cfg) -> list[str]:
+        if cfg.operator.kind == "scripted" or cfg.modules.head.headset_ip:
+            return []
+        return ["modules.head.headset_ip is not set: the Vision Pro's address, which the Tracking Streamer "
+                "app shows (e.g. modules.head.headset_ip=192.168.1.30)"]
+
     def __init__(self, cfg, bus, name, options=None):
         super().__init__(cfg, bus, name, options)
         head = cfg.modules.head
@@ -90,7 +97,7 @@ class HeadModule(Module):
         self.video: HeadVideo | None = None
         self.child = None
         self.body = None  # operator=scripted: [valid, x, y, yaw] of the scripted body, shared with the child
-        self.headset_ip = str(head.headset_ip)
+        self.headset_ip = str(head.headset_ip or "")  # operator=scripted: the fake headset's, once it runs
         self.ready_at: float | None = None
         self._next_status = 0.0
         self._announced = 0
@@ -122,6 +129,8 @@ class HeadModule(Module):
         self.status_pub = bus.publisher(STATUS_STREAM, HeadStatus)
         if self.scripted:
             self._start_scripted_headset()
+        elif not self.headset_ip:
+            raise FatalError(self.missing_devices(self.cfg)[0])
         if self.video_cameras:
             port = 0 if self.scripted else int(self.head_cfg.video_port)
             try:
