@@ -41,6 +41,8 @@ class BusSettings:
     shared_memory: bool = True
     shm_pool_mb: int = 64
     shm_threshold: int = 65536
+    tls: Optional[dict] = None  # {"ca", "cert", "key"}: mutual TLS on every link (bus/security.py)
+    commanders: list[str] = field(default_factory=list)  # certificate names allowed to put cmd/* here
 
     @classmethod
     def from_config(cls, bus_cfg, robot: str, listen: Optional[Iterable[str]] = None,
@@ -54,7 +56,22 @@ class BusSettings:
             shared_memory=bool(bus_cfg.shared_memory),
             shm_pool_mb=int(bus_cfg.shm_pool_mb),
             shm_threshold=int(bus_cfg.shm_threshold),
+            tls=_tls_files(bus_cfg.get("tls")),
+            commanders=list(bus_cfg.get("commanders") or []),
         )
+
+    @property
+    def local_endpoint(self) -> str:
+        """Where a child process of this machine listens: loopback, a free port, TLS on a TLS bus
+        (so that no link of the bus skips the certificates)."""
+        return "tls/127.0.0.1:0" if self.tls else "tcp/127.0.0.1:0"
+
+
+def _tls_files(tls) -> Optional[dict]:
+    """{"ca", "cert", "key"} when the bus.tls files are set, else None (plain tcp)."""
+    if tls is None or not tls.get("cert"):
+        return None
+    return {k: str(tls[k]) for k in ("ca", "cert", "key")}
 
 
 def zenoh_config(settings: BusSettings) -> "zenoh.Config":
@@ -66,6 +83,15 @@ def zenoh_config(settings: BusSettings) -> "zenoh.Config":
         conf.insert_json5("listen/endpoints", json.dumps(settings.listen))
     conf.insert_json5("connect/endpoints", json.dumps(settings.connect))
     conf.insert_json5("transport/shared_memory/enabled", json.dumps(settings.shared_memory))
+    if settings.tls:
+        from modpack.bus import security
+
+        conf.insert_json5("transport/link/tls", json.dumps(security.tls_settings(**settings.tls)))
+        if settings.commanders:
+            # this machine's own processes forward commands to one another: its name is a commander too
+            own = security.common_name(settings.tls["cert"])
+            acl = security.access_control(settings.namespace, settings.robot, [*settings.commanders, own])
+            conf.insert_json5("access_control", json.dumps(acl))
     return conf
 
 

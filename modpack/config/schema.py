@@ -229,6 +229,15 @@ class OperatorConfig:
 
 # --------------------------------------------------------------------------- bus
 @dataclass
+class BusTlsConfig:
+    """Mutual TLS on every link when all three are set; none set: plain tcp."""
+
+    ca: Optional[str] = None  # path of the CA certificate (PEM) every machine on the bus trusts (`modpack bus certs` makes it)
+    cert: Optional[str] = None  # path of this machine's certificate (PEM), signed by that CA; its common name is the machine's name
+    key: Optional[str] = None  # path of this machine's private key (PEM)
+
+
+@dataclass
 class BusConfig:
     mode: str = "peer"  # zenoh mode: peer or client (client needs a router in `connect`)
     listen: List[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])  # zenoh endpoints the supervisor listens on; port 0 picks a free one
@@ -239,6 +248,8 @@ class BusConfig:
     shm_threshold: int = 65536  # bytes, payloads at least this large go through shared memory; [1024, 1e9]
     command_timeout: float = 0.1  # s, a command older than this makes the robot hold; (0, 5]
     ready_timeout: float = 60.0  # s, how long the supervisor waits for each process to set up once its turn comes; (0, 600]
+    tls: BusTlsConfig = field(default_factory=BusTlsConfig)  # mutual TLS on every link (endpoints tls/host:port) once ca, cert and key are set; unset: plain tcp (one machine, or a trusted network)
+    commanders: List[str] = field(default_factory=list)  # certificate common names allowed to publish cmd/* to this machine (zenoh access control; needs tls); empty: anyone on the bus may
 
 
 # --------------------------------------------------------------------------- real time

@@ -69,6 +69,7 @@ def validate(cfg: DictConfig) -> None:
     for endpoint in list(bus.listen) + list(bus.connect):
         if not endpoint.startswith(("tcp/", "udp/", "unixsock-stream/", "tls/", "quic/", "ws/")):
             _fail("bus", f"endpoint '{endpoint}' is not a zenoh locator like tcp/192.168.1.20:7447")
+    _check_bus_security(bus)
     if cfg.get("record") is not None:
         check_choice("record.image_codec", cfg.record.image_codec, ("jpeg", "jpegxl", "png"))
         check_choice("record.unattended_outcome", cfg.record.unattended_outcome, ("success", "failure"))
@@ -84,6 +85,28 @@ def validate(cfg: DictConfig) -> None:
         if module is None:
             continue
         _module_hook(name, module)
+
+
+def _check_bus_security(bus) -> None:
+    """With TLS, every link is TLS (a plain one would skip the certificates) and the files are
+    there; access control (commanders) needs the certificates that name the machines."""
+    from pathlib import Path
+
+    given = [k for k in ("ca", "cert", "key") if bus.tls.get(k)]
+    if given and len(given) < 3:
+        missing = next(k for k in ("ca", "cert", "key") if k not in given)
+        _fail(f"bus.tls.{missing}", "is not set: TLS needs bus.tls.ca, bus.tls.cert and bus.tls.key (`modpack bus certs`)")
+    if bus.commanders and not given:
+        _fail("bus.commanders", "needs bus.tls: the commanders are named by their TLS certificates")
+    if not given:
+        return
+    for endpoint in list(bus.listen) + list(bus.connect):
+        if not endpoint.startswith("tls/"):
+            _fail("bus", f"endpoint '{endpoint}' is not TLS (tls/host:port) while bus.tls is set: it would skip the certificates")
+    for field_name in ("ca", "cert", "key"):
+        path = Path(str(bus.tls[field_name])).expanduser()
+        if not path.is_file():
+            _fail(f"bus.tls.{field_name}", f"no file at {path} (`modpack bus certs` makes them)")
 
 
 def _module_hook(name: str, node) -> None:

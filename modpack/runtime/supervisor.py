@@ -60,7 +60,7 @@ class RunReport:
 
 def resolve_listen(endpoints: list[str]) -> list[str]:
     """Replace a port of 0 by a free port, so children know where to connect."""
-    return [re.sub(r":0$", f":{free_tcp_port()}", e) if e.startswith("tcp/") else e for e in endpoints]
+    return [re.sub(r":0$", f":{free_tcp_port()}", e) if e.startswith(("tcp/", "tls/")) else e for e in endpoints]
 
 
 def child_connect(listen: list[str], extra: list[str]) -> list[str]:
@@ -117,7 +117,7 @@ class Supervisor:
         listen = resolve_listen(list(bus_cfg.listen))
         settings = BusSettings.from_config(bus_cfg, self.cfg.robot.name, listen=listen)
         child_settings = BusSettings.from_config(
-            bus_cfg, self.cfg.robot.name, listen=["tcp/127.0.0.1:0"], connect=child_connect(listen, list(bus_cfg.connect))
+            bus_cfg, self.cfg.robot.name, listen=[settings.local_endpoint], connect=child_connect(listen, list(bus_cfg.connect))
         )
         old_int = signal.signal(signal.SIGINT, self._on_signal)
         old_term = signal.signal(signal.SIGTERM, self._on_signal)
