@@ -1,5 +1,6 @@
-"""No worker outlives its supervisor: SIGKILL the supervisor during start-up or the run, and
-every worker it started is gone soon after (the parent-death signal, then a watchdog)."""
+"""No worker outlives its supervisor: SIGKILL the supervisor at 20 seeded points of start-up,
+the run or shutdown, and every worker it started is gone soon after (the parent-death signal,
+then a watchdog). Issue 16: a kill during start-up left a worker blocked for 85 s."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import wait_for
+from tests.conftest import free_port, tcp_listening, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -44,24 +45,75 @@ def _alive(pids: set[int]) -> set[int]:
     return out
 
 
-@pytest.mark.parametrize("seed", range(3))
-def test_sigkill_of_the_supervisor_leaves_no_worker(seed, tmp_path):
+TRIALS = 20
+RECORD = ["record", "task=cloth", "episodes=5", "duration=5"]  # + the recorder's writers and main recorder
+TELEOP = ["teleop", "duration=3"]  # bridge and scripted operator: a short run that ends by itself
+
+
+def _plan(seed: int) -> tuple[list[str], str, float]:
+    """(stage, phase, delay): kill the supervisor `delay` s into start-up (after its first worker
+    appears: imports, then setups one by one), into the run, or into the shutdown that SIGINT
+    starts. Each trial draws its stage too: teleop (bridge, scripted operator) or record (and
+    the recorder's writers and main recorder: five workers)."""
     rng = random.Random(seed)
-    cmd = [sys.executable, "-m", "modpack.cli.main", "record", "robot=arx5", "operator=scripted", "task=cloth",
-           f"record.root={tmp_path}", "dashboard=false", "episodes=5", "duration=5"]
+    stage = RECORD if rng.random() < 0.25 else TELEOP  # a quarter on the (slower) recording stack
+    phase = rng.choice(["start-up", "start-up", "run", "shutdown"])
+    return stage, phase, rng.uniform(0.0, {"start-up": 6.0, "run": 2.0, "shutdown": 1.0}[phase])
+
+
+def test_the_seeded_points_cover_every_phase_and_stage():
+    plans = [_plan(seed) for seed in range(TRIALS)]
+    assert {phase for _, phase, _ in plans} == {"start-up", "run", "shutdown"}
+    assert {stage[0] for stage, _, _ in plans} == {"record", "teleop"}
+
+
+@pytest.mark.parametrize("seed", range(TRIALS))
+def test_sigkill_of_the_supervisor_leaves_no_worker(seed, tmp_path):
+    stage, phase, delay = _plan(seed)
+    port = free_port()
+    cmd = [sys.executable, "-m", "modpack.cli.main", *stage, "robot=arx5", "operator=scripted",
+           f"record.root={tmp_path}", "dashboard=false", f"bus.listen=[tcp/127.0.0.1:{port}]"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     seen: set[int] = set()
-    # kill after the n-th worker has started (start-up), or once all five run (mid-episode)
-    wanted = rng.choice([1, 2, 3, 5])
 
-    def started() -> bool:
+    def workers() -> set[int]:
         seen.update(_workers_of(proc.pid))
-        return len(seen) >= wanted
+        return seen
 
-    assert wait_for(started, 120)
-    time.sleep(rng.uniform(0.0, 1.5))
-    seen |= _workers_of(proc.pid)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    try:
+        if phase == "start-up":
+            assert wait_for(lambda: workers(), 120), "no worker started"
+        else:
+            assert wait_for(lambda: _running(port, 5 if stage is RECORD else 2), 120), "the stack never ran"
+            workers()
+            if phase == "shutdown":
+                os.kill(proc.pid, signal.SIGINT)
+        until = time.monotonic() + delay
+        while time.monotonic() < until:
+            workers()
+            time.sleep(0.02)
+        workers()
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
     assert seen
-    assert wait_for(lambda: not _alive(seen), 40), f"workers outlived the supervisor: {_alive(seen)}"
+    assert wait_for(lambda: not _alive(seen), 40), f"workers outlived the supervisor ({phase} + {delay:.2f} s): {_alive(seen)}"
+
+
+def _running(port: int, processes: int) -> bool:
+    """Every process runs its loop: each has published its stats (a loop publishes them once
+    it is set up), heard by a probe on the supervisor's bus."""
+    from modpack.bus import Bus, BusSettings
+    from modpack.bus.keys import STATS_PREFIX
+    from modpack.bus.messages import ProcessStats
+
+    if not wait_for(lambda: tcp_listening(port), 60):
+        return False
+    heard: set[str] = set()
+    settings = BusSettings(robot="arx5", listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
+    with Bus(settings, "probe") as bus:
+        bus.subscribe(f"{STATS_PREFIX}/*", ProcessStats, lambda m: heard.add(m.process))
+        return wait_for(lambda: len(heard) >= processes, 120)
