@@ -18,8 +18,9 @@ import numpy as np
 from modpack.bus.codec import Message
 
 CLOCK_COLUMNS = ("t", "seq", "recv")
-#: fields of every message that the clock columns already hold
-_HEADER_FIELDS = {"seq", "stamp"}
+#: fields of every message that the clock columns already hold, and its sender's name (the bus
+#: sets it on arrival: one value for a whole stream, not data)
+_HEADER_FIELDS = {"seq", "stamp", "source"}
 #: an image column: chunked one frame a chunk, through the image codec
 IMAGE_FIELDS = {"image"}
 #: a depth column: one frame a chunk, lossless
