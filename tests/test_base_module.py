@@ -62,14 +62,15 @@ def test_phone_drives_the_base_and_stale_input_holds_it(tmp_path, port):
     specs = plan_teleop(cfg)
     assert [s.name for s in specs] == ["bridge", "base"]  # operator=hardware: no scripted operator
     geometry = load_geometry(cfg.modules.base).geometry
-    log: dict = {"cmd": [], "state": [], "teleop": [], "status": [], "marks": {}}
+    log: dict = {"cmd": [], "state": [], "velocity": [], "teleop": [], "status": [], "marks": {}}
 
     def scenario(sup: Supervisor) -> None:
         settings = BusSettings(robot="arx5", listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
         try:
             with Bus(settings, "observer") as bus:
                 bus.subscribe("cmd/base", BaseCommand, lambda m: log["cmd"].append((time.monotonic(), [m.x, m.y, m.yaw])))
-                bus.subscribe("state/base", BaseState, lambda m: log["state"].append((time.monotonic(), np.array(m.pose))))
+                bus.subscribe("state/base", BaseState, lambda m: (log["state"].append((time.monotonic(), np.array(m.pose))),
+                                                                  log["velocity"].append(np.array(m.velocity))))
                 bus.subscribe(TELEOP_STREAM, BaseTeleop, lambda m: log["teleop"].append((time.monotonic(), m.state)))
                 phone = Phone(f"wss://127.0.0.1:{https_port}/ws?token={TOKEN}", str(tmp_path / "cert.pem"), geometry)
                 marks = log["marks"]
@@ -105,6 +106,7 @@ def test_phone_drives_the_base_and_stale_input_holds_it(tmp_path, port):
     marks = log["marks"]
     states = np.array([p for _, p in log["state"]])
     state_t = np.array([t for t, _ in log["state"]])
+    velocities = np.array(log["velocity"])
 
     def pose_at(t):
         return states[np.searchsorted(state_t, t) - 1]
@@ -141,13 +143,15 @@ def test_phone_drives_the_base_and_stale_input_holds_it(tmp_path, port):
     assert pose_at(marks["release"])[0] - held[0] > 0.02  # and drives on (0.2 m walked; an order of magnitude)
 
     # Deadman released: hold where the base is: cmd/base is the base's current pose, and the base
-    # only brakes (0.02 m from walking speed) while the operator walks on 0.2 m. Not "still for
-    # the last 0.3 s": a loaded machine runs the simulated base in slow motion, so it may still
-    # be braking then (CI saw it 0.8 mm, then 0.15 mm, short of standing).
+    # only brakes, from the speed it had, while the operator walks on 0.2 m. Not "still for the
+    # last 0.3 s": a loaded machine runs the simulated base in slow motion, so it may still be
+    # braking then (CI saw it 0.8 mm, then 0.15 mm, short of standing).
     assert any(s.startswith("released: holding") for t, s in log["status"] if t > marks["release"])
     released = [(t, c) for t, c in log["cmd"] if marks["release"] + 0.3 < t < marks["end"]]
     assert released
     for t, c in released:
         assert np.allclose(c, pose_at(t), atol=0.03)
     late = pose_at(marks["end"])
-    assert np.linalg.norm(late[:2] - pose_at(marks["release"])[:2]) < 0.05
+    speed = float(np.linalg.norm(velocities[np.searchsorted(state_t, marks["release"]) - 1][:2]))
+    braking = speed ** 2 / (2 * float(cfg.robot.base.max_linear_acceleration))
+    assert np.linalg.norm(late[:2] - pose_at(marks["release"])[:2]) < braking + 0.02, (speed, braking)

@@ -125,6 +125,9 @@ class Bridge(LoopProcess):
         if self.base_pub is not None:
             self.base_pub.put(BaseState(pose=state.base_pose, velocity=state.base_velocity))
 
+    def stall_is_fault(self) -> bool:
+        return not self.follower.simulated  # a real robot's loop; a simulation's stalls are the host's
+
     def report(self) -> dict:
         streams = {}
         gates = dict(self.gates)

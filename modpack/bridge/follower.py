@@ -46,6 +46,9 @@ class Follower(ABC):
     the supervisor for companion processes (`companions`, such as a camera renderer).
     """
 
+    #: A simulation on this machine (not a robot): a stall of the bridge's loop is then the
+    #: host's (the physics shares the CPUs with everything else), shown but no fault.
+    simulated: bool = False
     #: key -> message type of the streams `messages()` returns
     publishes: dict = {}
     #: key -> message type of the requests `handle()` takes

@@ -84,7 +84,7 @@ class ProcessStats(Message):
     gap_max_ms: float  # the longest interval between two ticks since the previous report
     stall_max_ms: float  # its longest part not spent waiting for a CPU, less one period (stopped, blocked)
     stall_budget_s: float  # how long the process may stall (LoopProcess.stall_budget)
-    control: bool  # a control loop (its stall past bus.command_timeout is a fault)
+    control: bool  # a control loop of real devices: its stall past the budget is a fault (LoopProcess.stall_is_fault)
     overruns: int
     ticks: int
     streams: str

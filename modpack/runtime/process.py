@@ -78,6 +78,12 @@ class LoopProcess:
             return float(self.cfg.bus.command_timeout)
         return BACKGROUND_STALL_BUDGET if self.background else OTHER_STALL_BUDGET
 
+    def stall_is_fault(self) -> bool:
+        """Whether a stall past the budget fails the run: a control loop's does, unless what it
+        drives is emulated or simulated on this machine (then a stall waits on that emulator,
+        or the GIL of a thread the loaded host holds back: the host's load, shown, no fault)."""
+        return bool(self.realtime)
+
     def setup(self) -> None:
         """Connect devices and declare streams; the process is 'ready' when this returns."""
 
@@ -273,7 +279,7 @@ def _publish_stats(pub, loop: LoopProcess, pacer: RatePacer, bus: Bus, now: floa
         gap_max_ms=pauses[0] * 1e3,
         stall_max_ms=pauses[1] * 1e3,
         stall_budget_s=loop.stall_budget(),
-        control=bool(loop.realtime),
+        control=loop.stall_is_fault(),
         overruns=pacer.overruns,
         ticks=pacer.ticks,
         streams=to_json(streams),

@@ -4,9 +4,11 @@ A process that does not run sends nothing meanwhile, so two signs are watched: l
 process whose report is overdue (it is stalled now); and, in each report, the longest pause
 between two of its ticks and the part of it the loop did not spend waiting for a CPU (a
 stall: stopped with SIGSTOP, blocked in a call, or a step that ran that long; the rest is the
-host's load, runtime/pacing.RunQueueClock). A control loop (the bridge, the arms:
-`LoopProcess.realtime`) that stalled longer than its budget, `bus.command_timeout`, is a fault
-of the run: the robot held meanwhile. Each process says its budget (`LoopProcess.stall_budget`).
+host's load, runtime/pacing.RunQueueClock). A control loop of real devices (the bridge
+of a robot, the arms on real servos: `LoopProcess.stall_is_fault`) that stalled longer than
+its budget, `bus.command_timeout`, is a fault of the run: the robot held meanwhile. One that
+drives an emulator or a simulation on this machine is shown, no fault: what it waited on
+shares the loaded host's CPUs. Each process says its budget (`LoopProcess.stall_budget`).
 A pause the host's load explains is shown, never a fault: the robot's own hold covers it, and
 it is the machine's.
 """

@@ -14,6 +14,7 @@ from modpack.sim.contacts import SpringPlane
 
 
 class KinematicFollower(Follower):
+    simulated = True
     def start(self) -> None:
         cfg = self.robot_cfg
         self.q = {name: g.home.copy() for name, g in self.model.groups.items()}

@@ -211,6 +211,11 @@ class ArmsModule(Module):
         w = sub.latest
         return np.concatenate([np.asarray(w.force, float), np.asarray(w.torque, float)])
 
+    def stall_is_fault(self) -> bool:
+        # real servos: a stalled loop is a fault; the emulator is a process of this machine,
+        # and a read that waits on it while the loaded host holds it back is the host's
+        return arms_setup.leader_backend(self.cfg) == "dynamixel"
+
     def status(self) -> str:
         if self.phase == "ramping" and self.ramp:
             frac = min(r.fraction(self.last_now or 0.0) for r in self.ramp.values())

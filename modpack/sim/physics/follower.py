@@ -41,6 +41,7 @@ def build_task(task_cfg):
 
 
 class MujocoFollower(Follower):
+    simulated = True
     publishes = {keys.SIM_STATE: SimState}
     accepts = {keys.SIM_RESET: SimReset}
 
