@@ -18,11 +18,11 @@ from modpack.runtime.supervisor import ProcessSpec, Supervisor
 def register(app: typer.Typer) -> None:
     @app.command()
     def bridge(overrides: Optional[List[str]] = typer.Argument(None, help=OVERRIDES_HELP)) -> None:
-        """Run the robot bridge alone, for a robot on another machine than the backpack.
+        r"""Run the robot bridge alone, for a robot on another machine than the backpack.
 
-        On the robot PC:  modpack bridge robot=arx5 bus.listen=[tcp/0.0.0.0:7447]
+        On the robot PC:  modpack bridge robot=arx5 bus.listen=\[tcp/0.0.0.0:7447]
         (between machines, over TLS with access control: see `modpack bus certs --help`)
-        On the backpack:  modpack teleop robot=arx5 robot.bridge.remote=true bus.connect=[tcp/<robot-ip>:7447] ...
+        On the backpack:  modpack teleop robot=arx5 robot.bridge.remote=true bus.connect=\[tcp/<robot-ip>:7447] ...
         """
         cfg = load_config(overrides)
         try:

@@ -26,15 +26,15 @@ def register(app: typer.Typer) -> None:
         observer: List[str] = typer.Option([], "--observer", help="NAME[=HOST,...]: a machine that may join the bus "
                                            "(watch, record) but not command."),
     ) -> None:
-        """Make a CA and a certificate per machine for a TLS bus with access control.
+        r"""Make a CA and a certificate per machine for a TLS bus with access control.
 
         Copy ca.pem plus a machine's own .pem and .key to that machine (the CA's key, ca.key,
         stays with you), then run, on the robot PC:
 
-          modpack bridge robot=arx5 bus.listen=[tls/0.0.0.0:7447] bus.tls.ca=ca.pem bus.tls.cert=robot.pem
-          bus.tls.key=robot.key "bus.commanders=[backpack]"
+          modpack bridge robot=arx5 bus.listen=\[tls/0.0.0.0:7447] bus.tls.ca=ca.pem bus.tls.cert=robot.pem
+          bus.tls.key=robot.key "bus.commanders=\[backpack]"
 
-        and on the backpack: modpack teleop ... bus.connect=[tls/192.168.1.20:7447] with its own cert.
+        and on the backpack: modpack teleop ... bus.connect=\[tls/192.168.1.20:7447] with its own cert.
         """
         machines: dict[str, list[str]] = {}
         for spec in [*robot, *backpack, *observer]:
