@@ -22,7 +22,7 @@ EXIT_BAD_INPUT = 2
 #: Exit code for a run that started but failed (a process died, hardware fault).
 EXIT_FAILED = 1
 
-OVERRIDES_HELP = "Hydra overrides, e.g. robot=rby1m modules=[arms,head] gains=soft"
+OVERRIDES_HELP = "Hydra overrides, e.g. robot=rby1m modules=\\[arms,head] gains=soft"  # \\[: a bracket, not rich markup
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> "typer.Exit":

@@ -61,12 +61,12 @@ def register(app: typer.Typer) -> None:
         recover: bool = typer.Option(False, "--recover", help="Recover episodes a crash left uncommitted (keep what was flushed)."),
         discard: bool = typer.Option(False, "--discard", help="Delete episodes a crash left uncommitted."),
     ) -> None:
-        """Teleoperate and record episodes of every stream into the task's zarr dataset.
+        r"""Teleoperate and record episodes of every stream into the task's zarr dataset.
 
         Keys in the live view: s start, y or Enter stop as success, f stop as failure, d discard,
         q quit (the same commands work as bus messages on record/control). With episodes=N it
         records N episodes of duration= seconds by itself.
-        Example: modpack record robot=arx5 modules=[arms,base,head] operator=scripted task=cloth episodes=2 duration=10
+        Example: modpack record robot=arx5 modules=\[arms,base,head] operator=scripted task=cloth episodes=2 duration=10
         """
         cfg = load_config(overrides)
         if cfg.task is None:
