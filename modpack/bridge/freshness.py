@@ -22,9 +22,11 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
+from modpack.bus.session import StreamStats
+
 DRIFT = 1e-3  # s/s the reference offset may rise (100x a quartz clock's drift)
 FUTURE = 1.0  # s, delivery this much faster than the fastest seen is not believable
-MAX_GAP = 100_000  # messages a sender's sequence may skip
+MAX_GAP = StreamStats.MAX_GAP  # messages a sender's sequence may skip (the bus's own bound)
 MAX_SENDERS = 64  # senders remembered per stream (the longest quiet is forgotten first)
 
 

@@ -29,6 +29,12 @@ class GateCounters:
     clamped: int = 0
     last_reject: str = ""
 
+    def reject(self, reason: str) -> bool:
+        """Count a rejected command and keep why; False, for `offer` to return."""
+        self.rejected += 1
+        self.last_reject = reason
+        return False
+
 
 @dataclass
 class _Target:
@@ -90,15 +96,15 @@ class JointCommandGate:
         """Take a command if it is safe to; returns whether it was accepted."""
         stale = self.freshness.check(msg.source, msg.seq, msg.stamp, now)
         if stale:
-            return self._reject(stale)
+            return self.counters.reject(stale)
         g = self.group
         position = np.asarray(msg.position, dtype=float)
         gripper = np.asarray(msg.gripper, dtype=float)
         n_grip = 0 if g.gripper_range is None else 1
         if position.shape != (g.dof,) or gripper.shape not in ((0,), (n_grip,)):
-            return self._reject(f"shape {position.shape}+{gripper.shape}, expected ({g.dof},)+({n_grip},)")
+            return self.counters.reject(f"shape {position.shape}+{gripper.shape}, expected ({g.dof},)+({n_grip},)")
         if not (np.all(np.isfinite(position)) and np.all(np.isfinite(gripper))):
-            return self._reject("non-finite value")
+            return self.counters.reject("non-finite value")
         clamped = g.clamp(position)
         if np.any(clamped != position):
             self.counters.clamped += 1
@@ -108,11 +114,6 @@ class JointCommandGate:
             self._gripper = _Target(np.clip(gripper, lo, hi), now)
         self.counters.accepted += 1
         return True
-
-    def _reject(self, reason: str) -> bool:
-        self.counters.rejected += 1
-        self.counters.last_reject = reason
-        return False
 
     def setpoint(self, previous: np.ndarray, measured: np.ndarray, now: float, dt: float) -> np.ndarray:
         """This tick's joint setpoint, from the previous one and the measured position."""
@@ -167,14 +168,10 @@ class BaseCommandGate:
     def offer(self, msg: BaseCommand, pose: np.ndarray, now: float) -> bool:
         stale = self.freshness.check(msg.source, msg.seq, msg.stamp, now)
         if stale:
-            self.counters.rejected += 1
-            self.counters.last_reject = stale
-            return False
+            return self.counters.reject(stale)
         target = np.array([msg.x, msg.y, msg.yaw], dtype=float)
         if not np.all(np.isfinite(target)):
-            self.counters.rejected += 1
-            self.counters.last_reject = "non-finite value"
-            return False
+            return self.counters.reject("non-finite value")
         offset = target[:2] - pose[:2]
         distance = float(np.hypot(*offset))
         if distance > self.max_distance:
