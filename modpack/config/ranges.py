@@ -46,6 +46,11 @@ class Interval:
     lo_open: bool = False
     hi_open: bool = False
 
+    def excludes(self, value: float, lo: float, hi: float) -> bool:
+        """Whether `value` is outside [lo, hi] with this interval's open ends (or not finite)."""
+        return (not math.isfinite(value) or value < lo or value > hi
+                or (self.lo_open and value == lo) or (self.hi_open and value == hi))
+
     def text(self, lo: float, hi: float) -> str:
         return f"{'(' if self.lo_open else '['}{_show(lo)}, {_show(hi)}{')' if self.hi_open else ']'}"
 
@@ -174,7 +179,7 @@ def problem(number: Number, root: DictConfig) -> Optional[str]:
     lo, hi = resolve(iv.lo, number, root), resolve(iv.hi, number, root)
     lo = -math.inf if lo is None else lo
     hi = math.inf if hi is None else hi
-    if value < lo or value > hi or (iv.lo_open and value == lo) or (iv.hi_open and value == hi):
+    if iv.excludes(value, lo, hi):
         return f"{value} is outside {iv.text(lo, hi)}"
     return None
 

@@ -26,9 +26,9 @@ def check_range(where: str, value: float, lo: float, hi: float, lo_open: bool = 
     ranges no field comment can state alone (one element of a list), worded as every range error."""
     if value is None:
         return
-    bad = not math.isfinite(value) or value < lo or value > hi or (lo_open and value == lo) or (hi_open and value == hi)
-    if bad:
-        _fail(where, f"{value} is outside {Interval(lo, hi, lo_open, hi_open).text(lo, hi)}")
+    interval = Interval(lo, hi, lo_open, hi_open)
+    if interval.excludes(value, lo, hi):
+        _fail(where, f"{value} is outside {interval.text(lo, hi)}")
 
 
 DYNAMIXEL_BAUDRATES = (57600, 115200, 1000000, 2000000, 3000000, 4000000)  # bit/s the X series supports here

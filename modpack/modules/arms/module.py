@@ -94,7 +94,7 @@ class ArmsModule(Module):
         elif backend == "dynamixel":
             latency = float(a.latency_timer)
             ports = dict(cfg.leader_arm.ports)
-            missing = [arm for arm in self.arms if not ports.get(arm)]
+            missing = arms_setup.missing_ports(cfg)  # plan_teleop said so before anything started
             if missing:
                 raise FatalError(f"arms: leader_arm.ports.{missing[0]} is not set (e.g. leader_arm.ports.{missing[0]}=/dev/ttyUSB0)")
         else:

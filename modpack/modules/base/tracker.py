@@ -18,7 +18,7 @@ from typing import Optional
 
 import numpy as np
 
-from modpack.modules.base.frames import PhoneGeometry, Pose, Reference, heading, operator_pose
+from modpack.modules.base.frames import PhoneGeometry, Pose, Reference, heading, operator_pose, wrap
 from modpack.modules.base.protocol import PoseSample
 
 WAITING = "waiting for phone"
@@ -65,7 +65,7 @@ class OperatorTracker:
             dt = sample.arrival - before.arrival
         dt = max(dt, 1e-3)
         speed = float(np.linalg.norm((operator.p - pose_before.p)[:2])) / dt
-        turn = abs(float(np.angle(np.exp(1j * (heading(operator.R) - heading(pose_before.R)))))) / dt
+        turn = abs(wrap(heading(operator.R) - heading(pose_before.R))) / dt
         return speed > self.max_speed or turn > self.max_turn_rate
 
     def update(self, now: float, sample: Optional[PoseSample], base_pose: Optional[np.ndarray]) -> TrackerOutput:
