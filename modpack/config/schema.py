@@ -177,18 +177,46 @@ class TaskConfig:
 @dataclass
 class PolicyConfig:
     name: str = MISSING  # policy name
-    horizon: int = 16  # actions per predicted chunk; [1, 256]
+    horizon: int = 16  # actions per predicted chunk (at task.obs_rate_hz); [1, 256]
     n_action_steps: int = 8  # actions executed from each chunk; [1, horizon]
-    n_obs_steps: int = 2  # observation frames of history; [1, 16]
-    num_inference_steps: int = 16  # DDIM denoising steps at inference; [1, 1000]
-    num_train_timesteps: int = 100  # diffusion steps at training; [1, 10000]
-    vision_encoder: str = "clip_vit_b16"  # image encoder
-    n_layer: int = 8  # DiT transformer layers; [1, 64]
+    n_obs_steps: int = 2  # observation frames of history (at task.obs_rate_hz); [1, 16]
+    num_inference_steps: int = 16  # DDIM denoising steps per chunk at inference; [1, num_train_timesteps]
+    num_train_timesteps: int = 100  # DDPM diffusion steps at training; [1, 10000]
+    vision_encoder: str = "auto"  # image encoder: vit_tiny, vit_small, vit_base, clip_vit_b16 (ViT-B/16 as CLIP's image tower), or auto: clip_vit_b16 where CUDA is present, vit_tiny on the CPU
+    image_size: Optional[int] = None  # px, square side every image is resized to before the encoder; a multiple of 16; null: 224 for clip_vit_b16/vit_base, 96 otherwise (the CPU default); [32, 1024]
+    encoder_layers: Optional[int] = None  # ViT blocks used: the first N of the named size (pretrained weights load into them); fewer is faster on a CPU; null: all; [1, 48]
+    encoder_weights: Optional[str] = None  # pretrained encoder weights: a file (.safetensors, .pt, .pth, .bin: a timm or modpack ViT state dict), or hub:<repo> read from the local Hugging Face cache (never downloaded), e.g. hub:timm/vit_base_patch16_clip_224.openai; null: random initialisation
+    use_depth: bool = True  # a camera with robot.cameras.<name>.depth gives a second image input, its depth repeated over three channels
+    depth_max: float = 4.0  # m, depth mapped to [0, 1] over [0, depth_max] before the encoder; (0, 100]
+    torque_history: int = 32  # joint-effort samples per arm in the torque input (task.use_torque); [2, 1024]
+    torque_rate_hz: float = 50.0  # Hz, rate the torque history is sampled at (the nearest preceding effort sample); (0, 1000]
+    torque_channels: int = 64  # channels of the causal 1-D convolutions over the torque history; [4, 1024]
+    n_layer: int = 4  # DiT blocks (self-attention, cross-attention to the observation tokens, MLP); [1, 64]
     n_head: int = 4  # attention heads; [1, 64]
-    n_emb: int = 256  # embedding width; [16, 4096]
-    lr: float = 1e-4  # learning rate; (0, 1]
-    batch_size: int = 64  # samples per step; [1, 4096]
-    epochs: int = 300  # passes over the data; [1, 100000]
+    n_emb: int = 128  # DiT embedding width, a multiple of n_head; [16, 4096]
+    dropout: float = 0.0  # dropout in the DiT blocks; [0, 0.9]
+    lr: float = 1e-4  # peak learning rate (AdamW); (0, 1]
+    weight_decay: float = 1e-3  # AdamW weight decay; [0, 1]
+    warmup_steps: int = 500  # learning-rate warm-up steps before the cosine decay; [0, 1000000]
+    batch_size: int = 64  # samples per optimiser step, summed over all processes under torchrun; [1, 4096]
+    epochs: int = 300  # passes over the training episodes; [1, 100000]
+    max_steps: Optional[int] = None  # stop after this many optimiser steps in all (a short run or a test); null: epochs decide; [1, 100000000]
+    ema_decay: float = 0.999  # decay of the EMA weights that are validated, saved and deployed; [0, 1)
+    grad_clip: float = 1.0  # global gradient-norm clip; (0, 1000]
+    val_fraction: float = 0.1  # share of episodes held out for validation (at least one when there are two or more); [0, 0.9]
+    outcomes: List[str] = field(default_factory=lambda: ["success"])  # episode outcomes trained on (success, failure, or none for unlabelled)
+    workers: Optional[int] = None  # DataLoader worker processes that decode and augment images; null: the CPU count minus one (at most 8); [0, 64]
+    augment: bool = True  # random crop (90 % of the side) and brightness/contrast jitter of training images
+    seed: int = 0  # seed of the split, the sample order, the noise and the augmentation; [0, 4294967295]
+    checkpoint_every: int = 1  # epochs between checkpoints (the last epoch is always written); [1, 100000]
+
+
+@dataclass
+class TrainConfig:
+    dataset: Optional[str] = None  # the dataset folder; null: the task's dataset under record.root
+    out: Optional[str] = None  # the run's folder (checkpoints, TensorBoard logs); null: $XDG_DATA_HOME/modpack/runs/<task>-<policy>
+    amp: bool = True  # bfloat16 autocast on CUDA (ignored on the CPU)
+    log_every: int = 10  # optimiser steps between TensorBoard scalars; [1, 100000]
 
 
 # --------------------------------------------------------------------------- record
@@ -269,10 +297,13 @@ class ModpackConfig:
     task: Optional[TaskConfig] = None  # task=cloth | box
     record: Optional[RecordConfig] = None  # record=default: where and how `modpack record` writes episodes
     policy: Optional[PolicyConfig] = None  # policy=diffusion
+    train: TrainConfig = field(default_factory=TrainConfig)  # `modpack train`: dataset, run folder, device, resume
     operator: OperatorConfig = MISSING  # operator=hardware | scripted
     bus: BusConfig = MISSING  # bus=local
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)  # what control loops ask of the operating system
     duration: Optional[float] = None  # s, stop the stage after this long; null runs until Ctrl-C; (0, 86400]; `modpack record episodes=N`: each episode's length
     episodes: Optional[int] = None  # `modpack record` only: record this many episodes unattended, then stop; null: the operator starts and stops them; [1, 100000]
     dashboard: bool = True  # show the live dashboard while running
+    device: str = "auto"  # `modpack train` / `deploy`: torch device: auto (cuda when present, else cpu), cpu, cuda, cuda:N
+    resume: bool = False  # `modpack train`: continue from the run folder's latest.pt (the policy, robot and action layout must match)
     extras: Dict[str, Any] = field(default_factory=dict)  # free-form settings of third-party modules

@@ -27,21 +27,22 @@ class SegmentSource:
     dim: int
 
 
-def segment_sources(action_cfg, streams: list[str]) -> list[SegmentSource]:
-    """Where each action segment comes from; DatasetError names a segment nothing recorded."""
+def segment_sources(action_cfg, streams: list[str] | None) -> list[SegmentSource]:
+    """Where each action segment comes from; DatasetError names a segment nothing recorded
+    (`streams`: an episode's streams; None: where a full recording would have it)."""
     out = []
     for seg in action_cfg:
         src, dim = str(seg.source), int(seg.dim)
         if src == "base":
             found = SegmentSource(seg.name, keys.BASE_COMMAND, ("x", "y", "yaw"), dim)
-        elif src == "head_pose" or (HEAD_TARGET in streams and seg.representation in ("xyz_rot6d", "pitch_yaw")
+        elif src == "head_pose" or (streams is not None and HEAD_TARGET in streams and seg.representation in ("xyz_rot6d", "pitch_yaw")
                                     and keys.command_stream(src) not in streams):
             found = SegmentSource(seg.name, HEAD_TARGET, ("action",), dim)
         elif src.endswith(".gripper"):
             found = SegmentSource(seg.name, keys.command_stream(src[: -len(".gripper")]), ("gripper",), dim)
         else:
             found = SegmentSource(seg.name, keys.command_stream(src), ("position",), dim)
-        if found.stream not in streams:
+        if streams is not None and found.stream not in streams:
             raise DatasetError(f"action segment '{seg.name}' comes from {found.stream}, which this episode did not record")
         out.append(found)
     return out

@@ -1,0 +1,244 @@
+"""Training samples from recorded episodes: every stream synchronised to the head camera.
+
+The clock of a sample is the head camera (the first camera mounted on the neck), its frames
+downsampled to `task.obs_rate_hz`: each anchor is a real head-camera capture stamp. At an
+anchor the policy observes what the robot measured at or before it (`interpolate.preceding`:
+the frames of the task's cameras, the joint and gripper states, the joint-effort history);
+nothing captured after the anchor. The actions are what the operator commanded (`cmd/*` and
+the head module's `head/target`), interpolated at the anchors by their representation (linear,
+SLERP for orientations); the base action is relative to the base's measured pose at the
+observation's anchor, everything else absolute.
+
+A sample i holds the observations of anchors i-n_obs+1 .. i and the actions of anchors
+i .. i+horizon-1; both are padded at the episode's edges with its first or last anchor.
+Nothing here imports torch: deploy builds its observations with the same functions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from modpack.bus import keys
+from modpack.datasets import interpolate, sync
+from modpack.datasets.action import SegmentSource, segment_sources
+from modpack.datasets.reader import DatasetError, Episode
+
+
+@dataclass(frozen=True)
+class ImageInput:
+    """One image the policy sees: a camera's RGB, or its depth (repeated over three channels)."""
+    camera: str
+    kind: str  # "rgb" or "depth"
+
+    @property
+    def stream(self) -> str:
+        return keys.camera_stream(self.camera) if self.kind == "rgb" else keys.depth_stream(self.camera)
+
+    @property
+    def column(self) -> str:
+        return "image" if self.kind == "rgb" else "depth"
+
+    @property
+    def name(self) -> str:
+        return self.camera if self.kind == "rgb" else f"{self.camera}_depth"
+
+
+@dataclass(frozen=True)
+class ActionSegment(SegmentSource):
+    """Where an action segment comes from, and how it is interpolated and referenced."""
+    representation: str
+    relative_to_base: bool  # the base action: relative to the base pose at the observation
+
+
+@dataclass(frozen=True)
+class ObservationSpec:
+    """What a policy observes and predicts, from the robot, the task and the policy config."""
+    anchor: str  # the camera whose capture stamps are the samples' clock
+    rate_hz: float
+    images: tuple[ImageInput, ...]
+    proprio: tuple[tuple[str, str], ...]  # (stream, column) of each joint/gripper state, in order
+    torque: tuple[str, ...]  # state streams whose `effort` history is observed (task.use_torque)
+    torque_history: int
+    torque_rate_hz: float
+    actions: tuple[ActionSegment, ...]
+    n_obs_steps: int
+    horizon: int
+
+    @property
+    def action_dim(self) -> int:
+        return sum(s.dim for s in self.actions)
+
+    def layout(self) -> list[dict]:
+        """The action layout a checkpoint is tied to (deploy refuses another)."""
+        return [{"name": s.name, "dim": s.dim, "representation": s.representation} for s in self.actions]
+
+
+def head_camera(robot_cfg) -> str:
+    cameras = dict(robot_cfg.cameras or {})
+    if not cameras:
+        raise DatasetError(f"robot {robot_cfg.name} has no camera: a policy needs the head camera's clock")
+    for name, cam in cameras.items():
+        if str(cam.get("mount", "")) == "neck":
+            return name
+    return next(iter(cameras))
+
+
+def observation_spec(cfg) -> ObservationSpec:
+    """The spec of `cfg.robot`, `cfg.task` and `cfg.policy`; DatasetError names a bad field."""
+    robot, task, policy = cfg.robot, cfg.task, cfg.policy
+    if task is None or policy is None:
+        raise DatasetError("a policy needs a task (task=cloth or task=box) and a policy config")
+    cameras = dict(robot.cameras or {})
+    images = []
+    for name in task.cameras:
+        if name not in cameras:
+            raise DatasetError(f"task.cameras names '{name}', which robot {robot.name} does not have "
+                               f"(it has: {', '.join(cameras) or 'none'})")
+        images.append(ImageInput(name, "rgb"))
+        if policy.use_depth and cameras[name].get("depth"):
+            images.append(ImageInput(name, "depth"))
+    if not images:
+        raise DatasetError("task.cameras is empty: the policy needs at least one camera")
+    proprio = []
+    for group, gcfg in robot.groups.items():
+        proprio.append((keys.state_stream(group), "position"))
+        if gcfg.get("gripper") is not None:
+            proprio.append((keys.state_stream(group), "gripper"))
+    arms = [str(seg.source) for seg in robot.action if seg.representation == "joints"]
+    actions = []
+    for seg, src in zip(robot.action, segment_sources(robot.action, streams=None)):
+        actions.append(ActionSegment(str(seg.name), src.stream, src.columns, int(seg.dim), str(seg.representation),
+                                     relative_to_base=str(seg.source) == "base"))
+    torque = tuple(keys.state_stream(a) for a in arms) if task.use_torque else ()
+    return ObservationSpec(
+        anchor=head_camera(robot), rate_hz=float(task.obs_rate_hz), images=tuple(images), proprio=tuple(proprio),
+        torque=torque, torque_history=int(policy.torque_history), torque_rate_hz=float(policy.torque_rate_hz),
+        actions=tuple(actions), n_obs_steps=int(policy.n_obs_steps), horizon=int(policy.horizon))
+
+
+# -- one episode --------------------------------------------------------------------------
+def anchor_times(frame_times: np.ndarray, rate_hz: float, start: float) -> np.ndarray:
+    """Head-camera capture stamps downsampled to `rate_hz`: for each tick of a grid from the
+    first frame at or after `start`, the latest frame at or before the tick."""
+    frames = np.asarray(frame_times, float)
+    frames = frames[frames >= start]
+    if len(frames) < 1:
+        return frames
+    ticks = sync.grid(frames[0], frames[-1], rate_hz)
+    return np.unique(frames[sync.hold_indices(frames, ticks)])
+
+
+@dataclass
+class EpisodeSamples:
+    """An episode's synchronised arrays (low-dimensional ones in memory, frames as indices)."""
+    name: str
+    anchors: np.ndarray  # N, s on the common clock
+    frames: dict[str, np.ndarray]  # ImageInput.name -> N frame indices into its stream
+    proprio: np.ndarray  # N x P
+    torque: np.ndarray  # N x arms x torque_history x joints (empty when not observed)
+    base_pose: np.ndarray  # N x 3, the measured base pose (x, y, yaw) at each anchor
+    actions: np.ndarray  # N x action_dim, at each anchor; the base segment absolute
+    base_slice: slice | None = None  # where the base segment sits in an action
+    extras: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.anchors)
+
+    def sample(self, i: int, n_obs: int, horizon: int) -> dict[str, np.ndarray]:
+        """Sample i: observation rows (history, padded with row 0) and the action chunk (padded
+        with the last row), the base segment made relative to the base pose at anchor i."""
+        n = len(self.anchors)
+        obs_rows = np.clip(np.arange(i - n_obs + 1, i + 1), 0, n - 1)
+        act_rows = np.clip(np.arange(i, i + horizon), 0, n - 1)
+        actions = self.actions[act_rows].copy()
+        if self.base_slice is not None:
+            actions[:, self.base_slice] = interpolate.relative_se2(actions[:, self.base_slice], self.base_pose[i])
+        return {"obs_rows": obs_rows, "proprio": self.proprio[obs_rows], "torque": self.torque[obs_rows],
+                "frames": {k: v[obs_rows] for k, v in self.frames.items()}, "action": actions.astype(np.float32)}
+
+
+def _require(ep: Episode, stream: str, what: str) -> None:
+    if stream not in ep.streams or not ep.rows(stream):
+        raise DatasetError(f"{ep.name}: {what} needs {stream}, which this episode did not record "
+                           f"(it has: {', '.join(ep.streams)})")
+
+
+def stream_clock(ep: Episode, stream: str) -> np.ndarray:
+    return sync.read_times(ep, stream)
+
+
+def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
+    """Synchronise one recorded episode to the spec's anchors."""
+    anchor_stream = keys.camera_stream(spec.anchor)
+    _require(ep, anchor_stream, f"the head camera ({spec.anchor}, the samples' clock)")
+    for image in spec.images:
+        _require(ep, image.stream, f"the image input {image.name}")
+    for stream, _ in spec.proprio:
+        _require(ep, stream, "the proprioception")
+    for stream in spec.torque:
+        _require(ep, stream, "the torque input (task.use_torque)")
+    for seg in spec.actions:
+        _require(ep, seg.stream, f"the action segment {seg.name}")
+    base = any(s.relative_to_base for s in spec.actions)
+    if base:
+        _require(ep, keys.BASE_STATE, "the relative base action")
+
+    observed = {s for s, _ in spec.proprio} | {i.stream for i in spec.images} | set(spec.torque)
+    if base:
+        observed.add(keys.BASE_STATE)
+    clocks = {s: stream_clock(ep, s) for s in observed | {anchor_stream} | {a.stream for a in spec.actions}}
+    # an observation exists only from the moment every observed stream has a sample
+    start = max(float(clocks[s][0]) for s in observed)
+    anchors = anchor_times(clocks[anchor_stream], spec.rate_hz, start)
+    if len(anchors) < 2:
+        raise DatasetError(f"{ep.name}: fewer than two head-camera frames after every stream started "
+                           f"(at {spec.rate_hz:g} Hz)")
+
+    frames = {i.name: np.clip(np.searchsorted(clocks[i.stream], anchors, side="right") - 1, 0, None)
+              for i in spec.images}
+    proprio_parts = []
+    cache: dict[str, dict] = {}
+
+    def read(stream: str, column: str) -> np.ndarray:
+        if stream not in cache:
+            cache[stream] = {}
+        if column not in cache[stream]:
+            cache[stream][column] = np.asarray(ep.read(stream, [column])[column], float)
+        return cache[stream][column]
+
+    for stream, column in spec.proprio:
+        values = read(stream, column).reshape(len(clocks[stream]), -1)
+        proprio_parts.append(interpolate.preceding(clocks[stream], values, anchors))
+    proprio = np.concatenate(proprio_parts, axis=1).astype(np.float32)
+
+    if spec.torque:
+        offsets = -np.arange(spec.torque_history - 1, -1, -1) / spec.torque_rate_hz  # oldest first
+        query = (anchors[:, None] + offsets[None, :]).reshape(-1)
+        arms = []
+        for stream in spec.torque:
+            effort = read(stream, "effort").reshape(len(clocks[stream]), -1)
+            arms.append(interpolate.preceding(clocks[stream], effort, query).reshape(len(anchors), spec.torque_history, -1))
+        torque = np.stack(arms, axis=1).astype(np.float32)
+    else:
+        torque = np.zeros((len(anchors), 0, 0, 0), np.float32)
+
+    if base:
+        pose = read(keys.BASE_STATE, "pose").reshape(len(clocks[keys.BASE_STATE]), -1)[:, :3]
+        base_pose = interpolate.preceding(clocks[keys.BASE_STATE], pose, anchors)
+    else:
+        base_pose = np.zeros((len(anchors), 3))
+
+    parts, base_slice, at = [], None, 0
+    for seg in spec.actions:
+        values = np.concatenate([read(seg.stream, c).reshape(len(clocks[seg.stream]), -1) for c in seg.columns], axis=1)
+        if values.shape[1] != seg.dim:
+            raise DatasetError(f"{ep.name}: action segment '{seg.name}' has {values.shape[1]} values in "
+                               f"{seg.stream}, robot.action says {seg.dim}")
+        parts.append(interpolate.interpolate(seg.representation, clocks[seg.stream], values, anchors))
+        if seg.relative_to_base:
+            base_slice = slice(at, at + seg.dim)
+        at += seg.dim
+    actions = np.concatenate(parts, axis=1)
+    return EpisodeSamples(ep.name, anchors, frames, proprio, torque, base_pose, actions, base_slice)

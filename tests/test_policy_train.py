@@ -1,0 +1,153 @@
+"""`modpack train`: a tiny dataset is overfit, checkpoints round-trip to identical actions and
+refuse a damaged file or another robot in one line, resume continues a run, and two gloo
+processes under torchrun agree with one process on the same global batch."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from modpack.config import compose
+from modpack.datasets.samples import observation_spec
+from modpack.datasets.synthetic_episodes import write_dataset
+from modpack.policy import checkpoint
+from modpack.policy.errors import PolicyError
+from modpack.policy.train import Trainer
+
+TINY = ["policy.encoder_layers=1", "policy.image_size=32", "policy.n_emb=64", "policy.n_layer=2",
+        "policy.batch_size=8", "policy.workers=0", "policy.warmup_steps=10", "policy.lr=2e-3"]
+MODPACK = [sys.executable, "-m", "modpack.cli.main"]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    path = tmp_path_factory.mktemp("datasets") / "cloth"
+    write_dataset(path, compose(["robot=arx5", "task=cloth"]), episodes=3, seconds=3.0)
+    return path
+
+
+def _cfg(dataset, out, *overrides):
+    return compose(["robot=arx5", "task=cloth", f"train.dataset={dataset}", f"train.out={out}", *TINY, *overrides])
+
+
+@pytest.fixture(scope="module")
+def overfit(dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "overfit"
+    cfg = _cfg(dataset, out, "policy.epochs=200", "policy.max_steps=250", "policy.val_fraction=0.34", "policy.augment=false")
+    return cfg, Trainer(cfg, say=lambda line: None).run()
+
+
+@pytest.mark.slow
+def test_a_tiny_dataset_is_overfit(overfit):
+    _, result = overfit
+    first, last = result.losses[0], float(np.mean(result.losses[-20:]))
+    assert first > 0.5 and last < first / 10, (first, last)
+    assert result.epochs[-1].val_loss is not None and np.isfinite(result.epochs[-1].action_error)
+
+
+@pytest.mark.slow
+def test_the_checkpoint_holds_what_deploy_needs_and_round_trips(overfit):
+    cfg, result = overfit
+    ckpt = checkpoint.load(result.checkpoint)
+    assert ckpt["robot"] == "arx5" and ckpt["layout"] == observation_spec(cfg).layout()
+    assert checkpoint.config_of(ckpt).task.name == "cloth" and ckpt["code"]["torch"] == torch.__version__
+    assert set(ckpt["stats"]) == {"action", "proprio", "torque"}
+    assert ckpt["episodes"]["val"] and not set(ckpt["episodes"]["val"]) & set(ckpt["episodes"]["train"])
+    loaded = checkpoint.build_policy(ckpt)
+    obs = {k: v[None] for k, v in _one_sample(cfg, ckpt).items()}
+    a = result.model.eval().sample(obs, generator=torch.Generator().manual_seed(5))
+    b = loaded.sample(obs, generator=torch.Generator().manual_seed(5))
+    assert torch.equal(a, b)
+    assert not any(p.name.startswith(".latest") for p in result.checkpoint.parent.iterdir())  # no temporary left
+
+
+def _one_sample(cfg, ckpt):
+    from modpack.policy.data import SampleDataset, TrainingData
+    from modpack.policy.frames import FrameCache
+
+    data = TrainingData(Path(cfg.train.dataset), cfg)
+    cache = FrameCache(Path(cfg.train.dataset), data.split.val, data.spec.images, 32, 4.0)
+    return SampleDataset(data.split.val, data.spec, cache, 32, 100, False, 0)[(0, 3)]
+
+
+def test_a_damaged_or_foreign_checkpoint_is_one_line(overfit, tmp_path):
+    cfg, result = overfit
+    raw = result.checkpoint.read_bytes()
+    (tmp_path / "truncated.pt").write_bytes(raw[: len(raw) // 2])
+    (tmp_path / "noise.pt").write_bytes(os.urandom(4096))
+    torch.save({"weights": torch.zeros(3)}, tmp_path / "other.pt")
+    for name, why in (("truncated.pt", "cannot be read"), ("noise.pt", "cannot be read"),
+                      ("other.pt", "not a modpack policy checkpoint"), ("absent.pt", "no checkpoint")):
+        with pytest.raises(PolicyError, match=why) as err:
+            checkpoint.load(tmp_path / name)
+        assert "\n" not in str(err.value)
+    ckpt = checkpoint.load(result.checkpoint)
+    rby = compose(["robot=rby1m", "task=box"])
+    with pytest.raises(PolicyError, match=r"is for arx5, 26-D action.*rby1m, 21-D action") as err:
+        checkpoint.check_matches(ckpt, "rby1m", observation_spec(rby).layout())
+    other = [dict(s) for s in ckpt["layout"]]
+    other[1]["representation"] = "pitch_yaw"
+    with pytest.raises(PolicyError, match="is for arx5"):
+        checkpoint.check_matches(ckpt, "arx5", other)
+
+
+@pytest.mark.slow
+def test_resume_continues_and_an_existing_run_is_not_overwritten(dataset, tmp_path):
+    out = tmp_path / "run"
+    first = Trainer(_cfg(dataset, out, "policy.epochs=2"), say=lambda line: None).run()
+    steps = first.epochs[-1].step
+    with pytest.raises(PolicyError, match="resume=true continues it"):
+        Trainer(_cfg(dataset, out, "policy.epochs=3"), say=lambda line: None).run()
+    with pytest.raises(PolicyError, match="other inputs or model size"):
+        Trainer(_cfg(dataset, out, "policy.epochs=3", "resume=true", "policy.n_layer=3"), say=lambda line: None).run()
+    lines = []
+    again = Trainer(_cfg(dataset, out, "policy.epochs=3", "resume=true"), say=lines.append).run()
+    assert [e.epoch for e in again.epochs] == [2] and again.epochs[-1].step == steps + steps // 2
+    assert any("resumed" in line for line in lines)
+    assert checkpoint.load(out / "latest.pt")["epoch"] == 2
+
+
+@pytest.mark.slow
+def test_two_gloo_processes_match_one_process(dataset, tmp_path):
+    common = ["robot=arx5", "task=cloth", f"train.dataset={dataset}", *TINY, "policy.max_steps=3",
+              "policy.epochs=1", "policy.val_fraction=0", "device=cpu"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    one = subprocess.run([*MODPACK, "train", *common, f"train.out={tmp_path / 'one'}"], env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert one.returncode == 0, one.stderr[-2000:]
+    torchrun = shutil.which("torchrun", path=str(Path(sys.executable).parent))
+    two = subprocess.run([torchrun, "--standalone", "--nproc_per_node=2", "-m", "modpack.cli.main", "train", *common,
+                          f"train.out={tmp_path / 'two'}"], env=env, capture_output=True, text=True, timeout=300)
+    assert two.returncode == 0, two.stderr[-2000:]
+    a, b = checkpoint.load(tmp_path / "one" / "latest.pt"), checkpoint.load(tmp_path / "two" / "latest.pt")
+    assert a["step"] == b["step"] == 3
+    assert abs(a["metrics"]["train_loss"] - b["metrics"]["train_loss"]) < 1e-4
+    keys = [k for k in a["raw_model"] if a["raw_model"][k].numel()]
+    worst = max(float((a["raw_model"][k].float() - b["raw_model"][k].float()).abs().max()) for k in keys)
+    assert worst < 1e-4, worst
+    moved = max(float((a["raw_model"][k].float() - a["model"][k].float()).abs().max()) for k in keys)
+    assert moved > 0  # the weights did change (EMA differs from the raw weights after 3 steps)
+
+
+def test_cli_bad_input_is_one_line(dataset, tmp_path):
+    cases = [
+        (["task=cloth", f"train.dataset={tmp_path / 'none'}"], "no dataset at"),
+        (["task=cloth", f"train.dataset={dataset}", "policy.outcomes=[failure]", f"train.out={tmp_path / 'o'}"],
+         "no committed episode with an outcome in policy.outcomes"),
+        (["task=cloth", "policy.vision_encoder=vit_huge", f"train.dataset={dataset}", f"train.out={tmp_path / 'v'}"],
+         "policy.vision_encoder"),
+        (["task=cloth", "policy.lr=-1"], "policy.lr"),
+        (["task=cloth", f"train.dataset={dataset}", f"train.out={tmp_path / 'd'}", "device=cuda:7"], "device"),
+    ]
+    for args, why in cases:
+        proc = subprocess.run([*MODPACK, "train", *args], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2, (args, proc.stderr[-1500:])
+        lines = [line for line in proc.stderr.splitlines() if line.strip()]
+        assert len(lines) == 1 and why in lines[0], (args, proc.stderr)
