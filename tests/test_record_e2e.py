@@ -108,3 +108,29 @@ def test_dataset_tools_read_it_back(recorded, tmp_path):
     assert info["total_frames"] == ends[-1] and info["features"]["action"]["shape"] == [26]
     assert pq.read_table(lerobot / "data" / "chunk-000" / "file-000.parquet").num_rows == ends[-1]
     assert (lerobot / "videos" / "observation.images.head" / "chunk-000" / "file-000.mp4").stat().st_size > 10_000
+
+
+def test_train_learns_from_the_recorded_episodes_and_its_checkpoint_samples(recorded, tmp_path):
+    """Issue 14's done-means: `modpack train task=cloth` on what `modpack record` wrote (the
+    scripted operator's episodes), then the checkpoint is loaded and sampled."""
+    import torch
+
+    from modpack.policy import checkpoint
+    from modpack.policy.data import SampleDataset, TrainingData
+    from modpack.policy.frames import FrameCache
+
+    root, _ = recorded
+    out = tmp_path / "run"
+    tiny = ["policy.encoder_layers=1", "policy.image_size=32", "policy.n_emb=32", "policy.n_layer=1",
+            "policy.batch_size=8", "policy.epochs=1", "policy.max_steps=4", "policy.workers=1"]
+    proc = _run(["train", "task=cloth", f"record.root={root}", f"train.out={out}", *tiny], timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "2 training" in proc.stdout or "1 training and 1 validation" in proc.stdout, proc.stdout
+    ckpt = checkpoint.load(out / "latest.pt")
+    policy = checkpoint.build_policy(ckpt)
+    cfg = checkpoint.config_of(ckpt)
+    data = TrainingData(root / "cloth", cfg)
+    cache = FrameCache(root / "cloth", data.split.train, data.spec.images, 32, float(cfg.policy.depth_max))
+    sample = SampleDataset(data.split.train, data.spec, cache, 32, 100, False, 0)[(0, 5)]
+    chunk = policy.sample({k: v[None] for k, v in sample.items()}, generator=torch.Generator().manual_seed(0))
+    assert chunk.shape == (1, 16, 26) and torch.isfinite(chunk).all()

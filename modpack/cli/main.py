@@ -13,12 +13,13 @@ from modpack.cli import stages
 app = typer.Typer(
     name="modpack",
     help="Teleoperate a mobile bimanual robot with leader arms, a phone and a headset, on the "
-    "real robot or its simulated follower, and record demonstrations (training and deployment are "
-    "not built yet).\n\n"
-    "Every stage (teleop, record, bridge, calibrate, config, leader) takes Hydra overrides as "
+    "real robot or its simulated follower, record demonstrations and train a diffusion policy on "
+    "them (deployment is not built yet).\n\n"
+    "Every stage (teleop, record, train, bridge, calibrate, config, leader) takes Hydra overrides as "
     "trailing arguments; `data` and the benches take options. For example:\n\n"
     "  modpack teleop robot=arx5 modules=\\[arms,base,head] operator=scripted\n\n"
-    "  modpack record robot=arx5 modules=\\[arms,base,head] task=cloth",
+    "  modpack record robot=arx5 modules=\\[arms,base,head] task=cloth\n\n"
+    "  modpack train task=cloth",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

@@ -184,14 +184,14 @@ class PolicyConfig:
     num_train_timesteps: int = 100  # DDPM diffusion steps at training; [1, 10000]
     vision_encoder: str = "auto"  # image encoder: vit_tiny, vit_small, vit_base, clip_vit_b16 (ViT-B/16 as CLIP's image tower), or auto: clip_vit_b16 where CUDA is present, vit_tiny on the CPU
     image_size: Optional[int] = None  # px, square side every image is resized to before the encoder; a multiple of 16; null: 224 for clip_vit_b16/vit_base, 96 otherwise (the CPU default); [32, 1024]
-    encoder_layers: Optional[int] = None  # ViT blocks used: the first N of the named size (pretrained weights load into them); fewer is faster on a CPU; null: all; [1, 48]
+    encoder_layers: Optional[int] = None  # ViT blocks used: the first N of the named size (pretrained weights load into them); fewer is faster on a CPU; null: all, except 6 where auto picks vit_tiny on the CPU; [1, 48]
     encoder_weights: Optional[str] = None  # pretrained encoder weights: a file (.safetensors, .pt, .pth, .bin: a timm or modpack ViT state dict), or hub:<repo> read from the local Hugging Face cache (never downloaded), e.g. hub:timm/vit_base_patch16_clip_224.openai; null: random initialisation
     use_depth: bool = True  # a camera with robot.cameras.<name>.depth gives a second image input, its depth repeated over three channels
     depth_max: float = 4.0  # m, depth mapped to [0, 1] over [0, depth_max] before the encoder; (0, 100]
     torque_history: int = 32  # joint-effort samples per arm in the torque input (task.use_torque); [2, 1024]
     torque_rate_hz: float = 50.0  # Hz, rate the torque history is sampled at (the nearest preceding effort sample); (0, 1000]
     torque_channels: int = 64  # channels of the causal 1-D convolutions over the torque history; [4, 1024]
-    n_layer: int = 4  # DiT blocks (self-attention, cross-attention to the observation tokens, MLP); [1, 64]
+    n_layer: int = 3  # DiT blocks (self-attention, cross-attention to the observation tokens, MLP); [1, 64]
     n_head: int = 4  # attention heads; [1, 64]
     n_emb: int = 128  # DiT embedding width, a multiple of n_head; [16, 4096]
     dropout: float = 0.0  # dropout in the DiT blocks; [0, 0.9]

@@ -55,7 +55,10 @@ def episode_table(ep: Episode, rate_hz: float, with_action: bool = True) -> dict
                 continue
             arr = ep.array(stream, column)
             if kind in ("image", "depth"):
-                table[_key(stream, column, kind)] = arr.get_orthogonal_selection((idx,))
+                # one frame a read: zarr's orthogonal selection over a sharded array is far slower
+                # (30 640x480 frames: 5.8 s against 0.2 s)
+                unique, back = np.unique(idx, return_inverse=True)
+                table[_key(stream, column, kind)] = np.stack([arr[int(i)] for i in unique])[back]
             else:
                 table[_key(stream, column, kind)] = np.asarray(arr[:n])[idx]
     if with_action:

@@ -28,7 +28,6 @@ from modpack.policy import images
 from modpack.recording import layout
 
 FORMAT = 1
-BULK = 32  # frames per zarr read while the cache is built
 
 
 def cache_root() -> Path:
@@ -56,10 +55,9 @@ class _Build(torch.utils.data.Dataset):
     def __getitem__(self, k: int) -> int:
         episode, image, frames, out = self.jobs[k]
         arr = Episode(episode).array(image.stream, image.column)
-        rows = []
-        for start in range(0, len(frames), BULK):
-            block = arr.get_orthogonal_selection((frames[start:start + BULK],))
-            rows += [images.square(f, image.kind, self.side, self.depth_max) for f in block]
+        # one frame a read: an orthogonal selection of many frames from a sharded array took
+        # 5.8 s for 30 640x480 frames here, 30 single reads 0.2 s
+        rows = [images.square(arr[int(k)], image.kind, self.side, self.depth_max) for k in frames]
         tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
         with open(tmp, "wb") as f:
             np.save(f, np.stack(rows))

@@ -26,7 +26,7 @@ from modpack.policy.data import GlobalBatches, SampleDataset, TrainingData, defa
 from modpack.policy.frames import FrameCache
 from modpack.policy.errors import PolicyError
 from modpack.policy.model.policy import DiffusionPolicy, PolicyShape, model_fields
-from modpack.policy.model.vit import SIZES, resolve_encoder
+from modpack.policy.model.vit import SIZES, resolve_encoder, resolve_layers
 
 
 def default_run_dir(cfg) -> Path:
@@ -53,7 +53,7 @@ def policy_shape(data: TrainingData, cfg, device: torch.device) -> PolicyShape:
                        torque_arms=arms, torque_joints=joints, torque_history=data.spec.torque_history,
                        action_dim=data.spec.action_dim, horizon=data.spec.horizon, n_obs_steps=data.spec.n_obs_steps,
                        encoder=encoder, image_size=int(cfg.policy.image_size or SIZES[encoder].default_size),
-                       encoder_layers=cfg.policy.encoder_layers)
+                       encoder_layers=resolve_layers(str(cfg.policy.vision_encoder), cfg.policy.encoder_layers, device.type))
 
 
 class Ema:

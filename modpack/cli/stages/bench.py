@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import List, Optional
+
 import numpy as np
 import typer
 from rich.progress import Progress
@@ -314,5 +317,66 @@ def register(app: typer.Typer) -> None:
                       "spent writing those streams; capacity: episode length / writing time", highlight=False)
         if keep:
             console.print(f"dataset kept in {root}")
+
+    @bench_app.command("data")
+    def data(
+        overrides: Optional[List[str]] = typer.Argument(None, help="Hydra overrides (robot, task, policy), e.g. task=box robot=rby1m"),
+        dataset: Optional[Path] = typer.Option(None, "--dataset", help="A recorded dataset folder; default: a synthetic one of the robot's streams."),
+        batches: int = typer.Option(20, min=2, max=10000, help="Batches timed per worker count."),
+        episodes: int = typer.Option(4, min=1, max=1000, help="Synthetic episodes (without --dataset)."),
+        seconds: float = typer.Option(10.0, min=3.0, max=600, help="Length of each synthetic episode."),
+    ) -> None:
+        """Training-data throughput: samples/s through the DataLoader (crop, augmentation, batches)
+        and the frame cache's decoding rate, with 0, 1, 2 and all workers."""
+        from modpack.config import ConfigError
+        from modpack.policy.bench import bench_data
+        from modpack.policy.errors import PolicyError
+
+        with console.status("bench data") as status:
+            try:
+                info, rows = bench_data(["task=cloth", *(overrides or [])], dataset, batches, episodes, seconds,
+                                        progress=lambda what: status.update(f"bench data: {what}"))
+            except (ConfigError, PolicyError) as err:
+                raise fail(f"bench data: {err}") from None
+        table = Table(title=f"modpack bench data ({info['dataset']}: {info['episodes']} episodes, {info['samples']} samples; "
+                            f"{len(info['images'])} images a step at {info['image_size']} px; batch {info['batch_size']})",
+                      title_justify="left")
+        for col in ("workers", "samples/s (crop, augment, collate)", "frames/s decoded (cache build)"):
+            table.add_column(col, justify="right")
+        for r in rows:
+            table.add_row(str(r.workers), f"{r.samples_per_s:.0f}", f"{r.frames_per_s:.0f}")
+        console.print(table)
+
+    @bench_app.command("train")
+    def train(
+        overrides: Optional[List[str]] = typer.Argument(None, help="Hydra overrides (robot, task, policy), e.g. task=box robot=rby1m"),
+        steps: int = typer.Option(5, min=1, max=1000, help="Optimiser steps timed (default CPU model)."),
+        chunks: int = typer.Option(50, min=5, max=10000, help="DDIM chunks timed (default CPU model)."),
+        paper_chunks: int = typer.Option(10, min=3, max=1000, help="DDIM chunks timed (the paper's size)."),
+    ) -> None:
+        """Train step time and samples/s of the default CPU model, and the latency of one DDIM
+        chunk (p50, p99) for it and for the paper's CLIP ViT-B/16 size, on this machine's CPU."""
+        from modpack.config import ConfigError
+        from modpack.policy.bench import bench_train
+        from modpack.policy.errors import PolicyError
+
+        with console.status("bench train") as status:
+            try:
+                rows = bench_train(["task=cloth", *(overrides or [])], steps, chunks, paper_chunks,
+                                   progress=lambda what: status.update(f"bench train: {what}"))
+            except (ConfigError, PolicyError) as err:
+                raise fail(f"bench train: {err}") from None
+        import torch
+
+        table = Table(title=f"modpack bench train (CPU, {torch.get_num_threads()} threads)", title_justify="left")
+        for col in ("model", "params M", "train step ms", "samples/s", "DDIM chunk p50 ms", "p99 ms"):
+            table.add_column(col, justify="left" if col == "model" else "right")
+        for r in rows:
+            table.add_row(r.name, f"{r.params_m:.1f}", "-" if r.step_ms is None else f"{r.step_ms:.0f}",
+                          "-" if r.samples_per_s is None else f"{r.samples_per_s:.1f}",
+                          f"{r.chunk_p50_ms:.1f}", f"{r.chunk_p99_ms:.1f}")
+        console.print(table)
+        console.print("a chunk: the observation encoded once, then 16 DDIM steps of the DiT (policy.num_inference_steps); "
+                      "deployment at 10 Hz with 8 actions a chunk needs a chunk in well under 0.8 s", highlight=False)
 
     app.add_typer(bench_app, name="bench")

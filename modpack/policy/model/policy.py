@@ -12,8 +12,9 @@ per chunk, not once per denoising step.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import asdict, dataclass
-from typing import Callable, Optional
+from typing import Callable, Iterator, Optional
 
 import torch
 import torch.nn.functional as F
@@ -155,8 +156,26 @@ class DiffusionPolicy(nn.Module):
                         device=memory.device if generator is None else generator.device).to(memory.device)
         timesteps = [int(s) for s in self.ddim.timesteps]
         blocks_mod, out_mod = self.dit.modulations(torch.tensor(timesteps, device=memory.device))
-        for k, step in enumerate(timesteps):  # every step's modulations computed in one batch above
-            mods = ([m[k:k + 1] for m in blocks_mod], out_mod[k:k + 1])
-            eps = self.dit(x, None, kv, mods)
-            x = self.ddim.step(eps, step, x).prev_sample
+        with one_thread_for_small_batches(memory):
+            for k, step in enumerate(timesteps):  # every step's modulations computed in one batch above
+                mods = ([m[k:k + 1] for m in blocks_mod], out_mod[k:k + 1])
+                eps = self.dit(x, None, kv, mods)
+                x = self.ddim.step(eps, step, x).prev_sample
         return self.action_norm.inverse(x)
+
+
+@contextlib.contextmanager
+def one_thread_for_small_batches(memory: torch.Tensor) -> Iterator[None]:
+    """One CPU thread for the denoising steps of a small batch: their matrices are so small
+    (16 tokens) that a second thread costs more in synchronisation than it gives (a 16 x 128 by
+    128 x 512 product took 64 us on one thread and 148 us on two, on this project's 2-core
+    machine). The encoder's large products keep every thread."""
+    if memory.device.type != "cpu" or memory.shape[0] > 4 or torch.get_num_threads() == 1:
+        yield
+        return
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)

@@ -44,6 +44,12 @@ SIZES = {
 PATCH = 16
 
 
+#: blocks of ViT-Ti that `auto` uses on the CPU: its first 6 of 12 halve the encoding time
+#: (8 images of 96 px: 53 -> 28 ms on this project's 2-core machine), which with a 3-block DiT
+#: keeps one DDIM-16 chunk under 100 ms there
+CPU_LAYERS = 6
+
+
 def resolve_encoder(name: str, device_type: str) -> str:
     """policy.vision_encoder, with auto resolved: the paper's CLIP ViT-B/16 on a GPU, ViT-Ti on the CPU."""
     if name == "auto":
@@ -51,6 +57,13 @@ def resolve_encoder(name: str, device_type: str) -> str:
     if name not in SIZES:
         raise PolicyError(f"policy.vision_encoder: unknown encoder '{name}' (known: auto, {', '.join(SIZES)})")
     return name
+
+
+def resolve_layers(name: str, layers: Optional[int], device_type: str) -> Optional[int]:
+    """policy.encoder_layers: as given, else CPU_LAYERS where auto picked ViT-Ti on the CPU."""
+    if layers is None and name == "auto" and device_type != "cuda":
+        return CPU_LAYERS
+    return layers
 
 
 class QuickGELU(nn.Module):
@@ -228,6 +241,7 @@ def build_encoder(name: str, image_size: int, weights: Optional[str], layers: Op
     if weights:
         encoder.load_pretrained(weights)
     else:
-        say(f"image encoder {name} at {encoder.image_size} px: random initialisation "
+        blocks = f" ({encoder.depth} of {SIZES[name].depth} blocks)" if encoder.depth != SIZES[name].depth else ""
+        say(f"image encoder {name}{blocks} at {encoder.image_size} px: random initialisation "
             f"(set policy.encoder_weights to a file or hub:<repo> for pretrained weights)")
     return encoder
