@@ -21,7 +21,7 @@ from modpack.policy import checkpoint
 from modpack.policy.errors import PolicyError
 from modpack.policy.train import Trainer
 
-TINY = ["policy.encoder_layers=1", "policy.image_size=32", "policy.n_emb=64", "policy.n_layer=2",
+TINY = ["task.cameras=[head]", "policy.use_depth=false", "policy.encoder_layers=1", "policy.image_size=32", "policy.n_emb=64", "policy.n_layer=2",
         "policy.batch_size=8", "policy.workers=0", "policy.warmup_steps=10", "policy.lr=2e-3"]
 MODPACK = [sys.executable, "-m", "modpack.cli.main"]
 
@@ -137,6 +137,10 @@ def test_two_gloo_processes_match_one_process(dataset, tmp_path):
 
 
 def test_cli_bad_input_is_one_line(dataset, tmp_path):
+    from typer.testing import CliRunner
+
+    from modpack.cli.main import app
+
     cases = [
         (["task=cloth", f"train.dataset={tmp_path / 'none'}"], "no dataset at"),
         (["task=cloth", f"train.dataset={dataset}", "policy.outcomes=[failure]", f"train.out={tmp_path / 'o'}"],
@@ -146,8 +150,23 @@ def test_cli_bad_input_is_one_line(dataset, tmp_path):
         (["task=cloth", "policy.lr=-1"], "policy.lr"),
         (["task=cloth", f"train.dataset={dataset}", f"train.out={tmp_path / 'd'}", "device=cuda:7"], "device"),
     ]
-    for args, why in cases:
-        proc = subprocess.run([*MODPACK, "train", *args], capture_output=True, text=True, timeout=120)
-        assert proc.returncode == 2, (args, proc.stderr[-1500:])
-        lines = [line for line in proc.stderr.splitlines() if line.strip()]
-        assert len(lines) == 1 and why in lines[0], (args, proc.stderr)
+    for args, why in cases:  # in this process (the CLI as `modpack` runs it, without paying torch's import each time)
+        result = CliRunner().invoke(app, ["train", *args])
+        assert result.exit_code == 2, (args, result.output[-1500:], result.exception)
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert len(lines) == 1 and why in lines[0], (args, result.output)
+    proc = subprocess.run([*MODPACK, "train", "task=cloth", f"train.dataset={tmp_path / 'none'}"],
+                          capture_output=True, text=True, timeout=120)  # and once as a real command
+    assert proc.returncode == 2 and proc.stderr.strip().count("\n") == 0 and "no dataset at" in proc.stderr
+
+
+def test_multirun_expands_hydra_sweeps_into_one_override_list_per_run():
+    from modpack.cli.stages.train import sweep
+
+    runs = sweep(["task=cloth", "policy.lr=1e-4,3e-4", "task.cameras=[head],[head,left_wrist]"])
+    assert runs == [["task=cloth", "policy.lr=0.0001", "task.cameras=[head]"],
+                    ["task=cloth", "policy.lr=0.0001", "task.cameras=[head,left_wrist]"],
+                    ["task=cloth", "policy.lr=0.0003", "task.cameras=[head]"],
+                    ["task=cloth", "policy.lr=0.0003", "task.cameras=[head,left_wrist]"]]
+    for run in runs:  # every expanded run composes
+        compose(["robot=arx5", *run])

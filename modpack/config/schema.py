@@ -180,8 +180,8 @@ class PolicyConfig:
     horizon: int = 16  # actions per predicted chunk (at task.obs_rate_hz); [1, 256]
     n_action_steps: int = 8  # actions executed from each chunk; [1, horizon]
     n_obs_steps: int = 2  # observation frames of history (at task.obs_rate_hz); [1, 16]
-    num_inference_steps: int = 16  # DDIM denoising steps per chunk at inference; [1, num_train_timesteps]
     num_train_timesteps: int = 100  # DDPM diffusion steps at training; [1, 10000]
+    num_inference_steps: int = 16  # DDIM denoising steps per chunk at inference; [1, num_train_timesteps]
     vision_encoder: str = "auto"  # image encoder: vit_tiny, vit_small, vit_base, clip_vit_b16 (ViT-B/16 as CLIP's image tower), or auto: clip_vit_b16 where CUDA is present, vit_tiny on the CPU
     image_size: Optional[int] = None  # px, square side every image is resized to before the encoder; a multiple of 16; null: 224 for clip_vit_b16/vit_base, 96 otherwise (the CPU default); [32, 1024]
     encoder_layers: Optional[int] = None  # ViT blocks used: the first N of the named size (pretrained weights load into them); fewer is faster on a CPU; null: all, except 6 where auto picks vit_tiny on the CPU; [1, 48]

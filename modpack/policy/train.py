@@ -25,7 +25,7 @@ from modpack.policy import checkpoint, distributed
 from modpack.policy.data import GlobalBatches, SampleDataset, TrainingData, default_workers, loader
 from modpack.policy.frames import FrameCache
 from modpack.policy.errors import PolicyError
-from modpack.policy.model.policy import DiffusionPolicy, PolicyShape, model_fields
+from modpack.policy.model.policy import DiffusionPolicy, PolicyShape, check_policy_config, model_fields
 from modpack.policy.model.vit import SIZES, resolve_encoder, resolve_layers
 
 
@@ -120,6 +120,8 @@ class Trainer:
             distributed.teardown(procs)
 
     def _run(self, cfg, p, procs, say) -> TrainResult:
+        resolve_encoder(str(p.vision_encoder), procs.device.type)  # a bad policy fails before any reading
+        check_policy_config(p)
         out = run_dir(cfg)
         existing = checkpoint.latest(out)
         if existing and not cfg.resume:
