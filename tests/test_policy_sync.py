@@ -142,3 +142,11 @@ def test_a_missing_stream_is_named(episode, tmp_path):
     bad = compose(["robot=rby1m", "task=box"])
     with pytest.raises(DatasetError, match="camera/head_left"):
         episode_samples(ep, observation_spec(bad))
+
+
+def test_a_repeated_stamp_is_not_an_error():
+    t = np.array([0.0, 1.0, 1.0, 2.0])
+    v = np.array([[0.0], [1.0], [5.0], [2.0]])
+    assert np.allclose(interpolate.linear(t, v, np.array([1.5])), [[1.5]])
+    rot = Rotation.from_euler("z", [[0], [10], [10], [20]], degrees=True)
+    assert np.isclose(interpolate.slerp(t, rot, np.array([1.5])).as_euler("zyx", degrees=True)[0, 0], 15.0)

@@ -103,6 +103,7 @@ def test_resume_continues_and_an_existing_run_is_not_overwritten(dataset, tmp_pa
     out = tmp_path / "run"
     first = Trainer(_cfg(dataset, out, "policy.epochs=2"), say=lambda line: None).run()
     steps = first.epochs[-1].step
+    split = checkpoint.load(first.checkpoint)["episodes"]
     with pytest.raises(PolicyError, match="resume=true continues it"):
         Trainer(_cfg(dataset, out, "policy.epochs=3"), say=lambda line: None).run()
     with pytest.raises(PolicyError, match="other inputs or model size"):
@@ -111,7 +112,11 @@ def test_resume_continues_and_an_existing_run_is_not_overwritten(dataset, tmp_pa
     again = Trainer(_cfg(dataset, out, "policy.epochs=3", "resume=true"), say=lines.append).run()
     assert [e.epoch for e in again.epochs] == [2] and again.epochs[-1].step == steps + steps // 2
     assert any("resumed" in line for line in lines)
-    assert checkpoint.load(out / "latest.pt")["epoch"] == 2
+    resumed = checkpoint.load(out / "latest.pt")
+    assert resumed["epoch"] == 2 and resumed["episodes"] == split
+    lines.clear()
+    done = Trainer(_cfg(dataset, out, "policy.epochs=3", "resume=true"), say=lines.append).run()
+    assert done.checkpoint == out / "latest.pt" and not done.epochs and any("finished already" in x for x in lines)
 
 
 @pytest.mark.slow

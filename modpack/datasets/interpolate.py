@@ -21,9 +21,17 @@ def preceding(times: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.nd
     return np.asarray(values)[sync.hold_indices(np.asarray(times, float), np.asarray(query, float))]
 
 
+def increasing(times: np.ndarray, values):
+    """The samples whose stamps rise (a repeated stamp keeps its first sample)."""
+    times = np.asarray(times, float)
+    keep = np.r_[True, np.diff(times) > 0] if len(times) else np.zeros(0, bool)
+    return times[keep], values[keep]
+
+
 def linear(times: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarray:
     """Each column interpolated linearly (positions, joint angles, grippers)."""
-    times, values, query = np.asarray(times, float), np.asarray(values, float), np.asarray(query, float)
+    times, values = increasing(times, np.asarray(values, float))
+    query = np.asarray(query, float)
     if len(times) == 1:
         return np.repeat(values[:1], len(query), axis=0)
     flat = values.reshape(len(times), -1)
@@ -33,7 +41,8 @@ def linear(times: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarr
 
 def slerp(times: np.ndarray, rotations: Rotation, query: np.ndarray) -> Rotation:
     """Rotations by SLERP (shortest arc, so a quaternion and its negative are the same)."""
-    times, query = np.asarray(times, float), np.asarray(query, float)
+    times, rotations = increasing(times, rotations)
+    query = np.asarray(query, float)
     if len(times) == 1:
         return Rotation.concatenate([rotations[0]] * len(query))
     return Slerp(times, rotations)(np.clip(query, times[0], times[-1]))

@@ -112,6 +112,9 @@ def observation_spec(cfg) -> ObservationSpec:
         actions.append(ActionSegment(str(seg.name), src.stream, src.columns, int(seg.dim), str(seg.representation),
                                      relative_to_base=str(seg.source) == "base"))
     torque = tuple(keys.state_stream(a) for a in arms) if task.use_torque else ()
+    if len({len(robot.groups[a].joints) for a in arms if task.use_torque}) > 1:
+        raise DatasetError(f"task.use_torque: the arms of {robot.name} have different joint counts "
+                           f"({', '.join(f'{a} {len(robot.groups[a].joints)}' for a in arms)}); one torque input needs equal arms")
     return ObservationSpec(
         anchor=head_camera(robot), rate_hz=float(task.obs_rate_hz), images=tuple(images), proprio=tuple(proprio),
         torque=torque, torque_history=int(policy.torque_history), torque_rate_hz=float(policy.torque_rate_hz),

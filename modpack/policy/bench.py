@@ -110,7 +110,7 @@ def _shape(cfg, encoder: str) -> PolicyShape:
                        encoder_layers=resolve_layers(str(cfg.policy.vision_encoder), cfg.policy.encoder_layers, "cpu"))
 
 
-def _inputs(shape: PolicyShape, batch: int) -> dict[str, torch.Tensor]:
+def _inputs(shape: PolicyShape, batch: int, timesteps: int = 100) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(0)
     s = shape.image_size
     return {"images": torch.randint(0, 255, (batch, shape.n_obs_steps, len(shape.images), 3, s, s), generator=g).to(torch.uint8),
@@ -118,7 +118,7 @@ def _inputs(shape: PolicyShape, batch: int) -> dict[str, torch.Tensor]:
             "torque": torch.randn(batch, shape.n_obs_steps, shape.torque_arms, shape.torque_history, shape.torque_joints, generator=g),
             "action": torch.randn(batch, shape.horizon, shape.action_dim, generator=g),
             "noise": torch.randn(batch, shape.horizon, shape.action_dim, generator=g),
-            "timestep": torch.randint(0, 100, (batch,), generator=g)}
+            "timestep": torch.randint(0, timesteps, (batch,), generator=g)}
 
 
 @dataclass
@@ -158,7 +158,7 @@ def bench_train(overrides: list[str], steps: int, chunks: int, paper_chunks: int
                        sum(p.numel() for p in policy.parameters()) / 1e6, 0.0, 0.0)
         if train:
             progress(f"{name}: {steps} training steps at batch {cfg.policy.batch_size}")
-            batch = _inputs(shape, int(cfg.policy.batch_size))
+            batch = _inputs(shape, int(cfg.policy.batch_size), int(cfg.policy.num_train_timesteps))
             opt = torch.optim.AdamW(policy.parameters(), lr=1e-4)
             policy.train()
             times = []

@@ -42,7 +42,9 @@ class Split:
 
 
 class TrainingData:
-    def __init__(self, path: Path, cfg, progress: Callable[[str], None] = lambda name: None):
+    def __init__(self, path: Path, cfg, progress: Callable[[str], None] = lambda name: None,
+                 split: Optional[dict] = None):
+        """`split`: {"train": [names], "val": [names]} to keep (a resumed run's), else drawn."""
         self.path = Path(path)
         self.cfg = cfg
         try:
@@ -52,6 +54,13 @@ class TrainingData:
             raise PolicyError(str(err)) from None
         wanted = [str(o) for o in cfg.policy.outcomes]
         chosen = [ep for ep in episodes if outcome_name(ep) in wanted]
+        if split is not None:
+            names = set(split["train"]) | set(split["val"])
+            gone = sorted(names - {ep.name for ep in episodes})
+            if gone:
+                raise PolicyError(f"{self.path}: the run was trained on {', '.join(gone[:3])}, which the dataset no "
+                                  f"longer holds: set train.out to start another run")
+            chosen = [ep for ep in episodes if ep.name in names]
         if not chosen:
             have = sorted({outcome_name(ep) for ep in episodes})
             raise PolicyError(f"{self.path}: no committed episode with an outcome in policy.outcomes={wanted} "
@@ -64,7 +73,11 @@ class TrainingData:
                 progress(ep.name)
         except DatasetError as err:
             raise PolicyError(str(err)) from None
-        self.split = split_episodes(samples, float(cfg.policy.val_fraction), int(cfg.policy.seed))
+        if split is not None:
+            val = set(split["val"])
+            self.split = Split([s for s in samples if s.name not in val], [s for s in samples if s.name in val])
+        else:
+            self.split = split_episodes(samples, float(cfg.policy.val_fraction), int(cfg.policy.seed))
 
     @property
     def torque_shape(self) -> tuple[int, int]:

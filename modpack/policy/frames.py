@@ -7,7 +7,8 @@ bulk, decoded and squared (`images.square`) once, in DataLoader worker processes
 .npy file per episode and image input under $XDG_CACHE_HOME/modpack/frames. Training workers
 memory-map those files and only crop and augment. A file's name is a digest of what it was made
 from (the dataset, the episode and its commit marker, the image input, the stored side, the
-depth range), so a changed episode or setting makes a new one and an old one is never misread.
+depth range, the frame indices it holds), so a changed episode or setting makes a new one and
+an old one is never misread.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from torch.utils.data import DataLoader
 from modpack.datasets.reader import Episode
 from modpack.datasets.samples import EpisodeSamples, ImageInput
 from modpack.policy import images
+from modpack.policy.errors import PolicyError
 from modpack.recording import layout
 
 FORMAT = 1
@@ -35,11 +37,13 @@ def cache_root() -> Path:
     return Path(base) / "modpack" / "frames"
 
 
-def _digest(episode: Path, image: ImageInput, side: int, depth_max: float) -> str:
+def _digest(episode: Path, image: ImageInput, side: int, depth_max: float, frames: np.ndarray) -> str:
     marker = episode / layout.COMMIT_FILE
     stat = marker.stat() if marker.exists() else None
     what = {"format": FORMAT, "episode": str(episode.resolve()), "commit": [stat.st_mtime_ns, stat.st_size] if stat else None,
-            "image": image.name, "side": side, "depth_max": depth_max}
+            "image": image.name, "side": side, "depth_max": depth_max,
+            # which frames it holds (they follow the anchors: task.obs_rate_hz, the observed streams)
+            "frames": hashlib.sha1(np.ascontiguousarray(frames, np.int64).tobytes()).hexdigest()}
     return hashlib.sha1(json.dumps(what, sort_keys=True).encode()).hexdigest()[:20]
 
 
@@ -79,7 +83,7 @@ class FrameCache:
             episode = Path(dataset) / s.name
             for image in inputs:
                 frames = np.unique(s.frames[image.name])
-                path = self.root / f"{_digest(episode, image, self.side, depth_max)}.npy"
+                path = self.root / f"{_digest(episode, image, self.side, depth_max, frames)}.npy"
                 self.files[(e, image.name)], self.frames[(e, image.name)] = path, frames
                 if not path.exists():
                     jobs.append((episode, image, frames, path))
@@ -101,5 +105,9 @@ class FrameCache:
         key = (episode, image)
         if key not in self._maps:
             self._maps[key] = np.load(self.files[key], mmap_mode="r")
-        row = int(np.searchsorted(self.frames[key], frame))
+        held = self.frames[key]
+        row = int(np.searchsorted(held, frame))
+        if row >= len(held) or held[row] != frame or len(self._maps[key]) != len(held):
+            raise PolicyError(f"frame cache {self.files[key]} does not hold frame {frame} of {image}: "
+                              f"delete {self.root} and train again")
         return self._maps[key][row]

@@ -130,7 +130,9 @@ class Trainer:
         if cfg.resume and not existing:
             raise PolicyError(f"resume=true, but {out} holds no latest.pt to continue")
         path = dataset_path(cfg)
-        data = TrainingData(path, cfg)
+        ckpt = checkpoint.load(existing) if cfg.resume else None
+        # a resumed run keeps its split: episodes recorded since stay out of it
+        data = TrainingData(path, cfg, split=ckpt.get("episodes") if ckpt else None)
         say(f"dataset {path}: {len(data.split.train)} training and {len(data.split.val)} validation episodes, "
             f"{sum(len(s) for s in data.split.train)} training samples at {data.spec.rate_hz:g} Hz")
         shape = policy_shape(data, cfg, procs.device)
@@ -153,8 +155,7 @@ class Trainer:
         sched = torch.optim.lr_scheduler.LambdaLR(opt, schedule(int(p.warmup_steps), total))
         ema = Ema(policy, float(p.ema_decay))
         epoch0, step = 0, 0
-        if cfg.resume:
-            ckpt = checkpoint.load(existing)
+        if ckpt is not None:
             then = {**ckpt["shape"], **model_fields(checkpoint.config_of(ckpt).policy)}
             now = {**shape.to_dict(), **model_fields(p)}
             if then != now:
@@ -166,7 +167,11 @@ class Trainer:
             opt.load_state_dict(ckpt["optimizer"])
             sched.load_state_dict(ckpt["scheduler"])
             epoch0, step = int(ckpt["epoch"]) + 1, int(ckpt["step"])
-            say(f"resumed {existing} after epoch {ckpt['epoch'] + 1}, step {step}")
+            if epoch0 >= int(p.epochs) or step >= total:
+                say(f"{existing} finished already (epoch {epoch0}, step {step}): raise policy.epochs "
+                    f"or policy.max_steps to train on")
+                return TrainResult(out, existing, main=procs.main, model=ema.model)
+            say(f"resumed {existing} after epoch {epoch0}, step {step} (the learning-rate schedule goes on as it was)")
         model = policy
         if procs.world > 1:
             model = torch.nn.parallel.DistributedDataParallel(

@@ -329,6 +329,7 @@ def register(app: typer.Typer) -> None:
         """Training-data throughput: samples/s through the DataLoader (crop, augmentation, batches)
         and the frame cache's decoding rate, with 0, 1, 2 and all workers."""
         from modpack.config import ConfigError
+        from modpack.datasets.reader import DatasetError
         from modpack.policy.bench import bench_data
         from modpack.policy.errors import PolicyError
 
@@ -336,7 +337,7 @@ def register(app: typer.Typer) -> None:
             try:
                 info, rows = bench_data(["task=cloth", *(overrides or [])], dataset, batches, episodes, seconds,
                                         progress=lambda what: status.update(f"bench data: {what}"))
-            except (ConfigError, PolicyError) as err:
+            except (ConfigError, PolicyError, DatasetError) as err:
                 raise fail(f"bench data: {err}") from None
         table = Table(title=f"modpack bench data ({info['dataset']}: {info['episodes']} episodes, {info['samples']} samples; "
                             f"{len(info['images'])} images a step at {info['image_size']} px; batch {info['batch_size']})",
@@ -357,6 +358,7 @@ def register(app: typer.Typer) -> None:
         """Train step time and samples/s of the default CPU model, and the latency of one DDIM
         chunk (p50, p99) for it and for the paper's CLIP ViT-B/16 size, on this machine's CPU."""
         from modpack.config import ConfigError
+        from modpack.datasets.reader import DatasetError
         from modpack.policy.bench import bench_train
         from modpack.policy.errors import PolicyError
 
@@ -364,7 +366,7 @@ def register(app: typer.Typer) -> None:
             try:
                 rows = bench_train(["task=cloth", *(overrides or [])], steps, chunks, paper_chunks,
                                    progress=lambda what: status.update(f"bench train: {what}"))
-            except (ConfigError, PolicyError) as err:
+            except (ConfigError, PolicyError, DatasetError) as err:
                 raise fail(f"bench train: {err}") from None
         import torch
 

@@ -54,6 +54,8 @@ def train_one(overrides: list[str]) -> Optional[Path]:
             result = Trainer(cfg, say=lambda line: console.print(line, highlight=False), progress=bar).run()
     except PolicyError as err:
         raise fail(str(err)) from None
+    except OSError as err:  # the run folder or the frame cache: a full or read-only disk
+        raise fail(f"train: {err.strerror or err} ({err.filename or run_dir(cfg)})", EXIT_FAILED) from None
     except KeyboardInterrupt:
         latest = run_dir(cfg) / "latest.pt"
         where = f"the last checkpoint is {latest}; resume=true continues from it" if latest.exists() else "no checkpoint was written"
