@@ -175,3 +175,20 @@ def test_multirun_expands_hydra_sweeps_into_one_override_list_per_run():
                     ["task=cloth", "policy.lr=0.0003", "task.cameras=[head,left_wrist]"]]
     for run in runs:  # every expanded run composes
         compose(["robot=arx5", *run])
+
+
+@pytest.mark.slow
+def test_multirun_trains_one_run_folder_per_combination(dataset, tmp_path):
+    from typer.testing import CliRunner
+
+    from modpack.cli.main import app
+
+    args = ["train", "task=cloth", "--multirun", "policy.lr=1e-3,2e-3", f"train.dataset={dataset}",
+            f"train.out={tmp_path / 'sweep'}", *[o for o in TINY if not o.startswith("policy.lr")],
+            "policy.max_steps=1", "policy.epochs=1"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, (result.output[-2000:], result.exception)
+    runs = sorted(p.name for p in (tmp_path / "sweep").iterdir())
+    assert len(runs) == 2 and all((tmp_path / "sweep" / r / "latest.pt").is_file() for r in runs), runs
+    lrs = {float(checkpoint.config_of(checkpoint.load(tmp_path / "sweep" / r / "latest.pt")).policy.lr) for r in runs}
+    assert lrs == {1e-3, 2e-3}

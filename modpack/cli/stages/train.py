@@ -82,7 +82,7 @@ def register(app: typer.Typer) -> None:
         needs), config.yaml and TensorBoard logs. resume=true continues a run. Under torchrun
         (torchrun --nproc_per_node=N -m modpack.cli.main train ...) the processes share each batch.
         Example: modpack train task=cloth policy.epochs=100
-        Example: modpack train task=cloth --multirun policy.lr=1e-4,3e-4 "task.cameras=\[head\],\[head,left_wrist,right_wrist\]"
+        Example: modpack train task=cloth --multirun policy.lr=1e-4,3e-4 "task.cameras=\[head],\[head,left_wrist,right_wrist]"
         """
         overrides = list(overrides or [])
         if not multirun:
@@ -94,6 +94,6 @@ def register(app: typer.Typer) -> None:
 
         root = run_dir(base)
         for k, run in enumerate(runs):
-            name = re.sub(r"[^\w.=,-]+", "_", "_".join(o for o in run if o not in overrides))[:80] or "run"
+            name = re.sub(r"[^\w.-]+", "_", "_".join(o for o in run if o not in overrides))[:80] or "run"  # no = or , (override syntax)
             console.print(f"[bold]run {k + 1}/{len(runs)}[/]: {' '.join(run)}", highlight=False)
             train_one([*run, f"train.out={root / f'{k}_{name}'}"])
