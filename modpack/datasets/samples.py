@@ -16,7 +16,7 @@ Nothing here imports torch: deploy builds its observations with the same functio
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -144,7 +144,6 @@ class EpisodeSamples:
     base_pose: np.ndarray  # N x 3, the measured base pose (x, y, yaw) at each anchor
     actions: np.ndarray  # N x action_dim, at each anchor; the base segment absolute
     base_slice: slice | None = None  # where the base segment sits in an action
-    extras: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.anchors)
@@ -168,10 +167,6 @@ def _require(ep: Episode, stream: str, what: str) -> None:
                            f"(it has: {', '.join(ep.streams)})")
 
 
-def stream_clock(ep: Episode, stream: str) -> np.ndarray:
-    return sync.read_times(ep, stream)
-
-
 def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
     """Synchronise one recorded episode to the spec's anchors."""
     anchor_stream = keys.camera_stream(spec.anchor)
@@ -191,7 +186,7 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
     observed = {s for s, _ in spec.proprio} | {i.stream for i in spec.images} | set(spec.torque)
     if base:
         observed.add(keys.BASE_STATE)
-    clocks = {s: stream_clock(ep, s) for s in observed | {anchor_stream} | {a.stream for a in spec.actions}}
+    clocks = {s: sync.read_times(ep, s) for s in observed | {anchor_stream} | {a.stream for a in spec.actions}}
     # an observation exists only from the moment every observed stream has a sample
     start = max(float(clocks[s][0]) for s in observed)
     anchors = anchor_times(clocks[anchor_stream], spec.rate_hz, start)
@@ -202,14 +197,12 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
     frames = {i.name: np.clip(np.searchsorted(clocks[i.stream], anchors, side="right") - 1, 0, None)
               for i in spec.images}
     proprio_parts = []
-    cache: dict[str, dict] = {}
+    cache: dict[tuple[str, str], np.ndarray] = {}
 
     def read(stream: str, column: str) -> np.ndarray:
-        if stream not in cache:
-            cache[stream] = {}
-        if column not in cache[stream]:
-            cache[stream][column] = np.asarray(ep.read(stream, [column])[column], float)
-        return cache[stream][column]
+        if (stream, column) not in cache:
+            cache[(stream, column)] = np.asarray(ep.read(stream, [column])[column], float)
+        return cache[(stream, column)]
 
     for stream, column in spec.proprio:
         values = read(stream, column).reshape(len(clocks[stream]), -1)

@@ -15,7 +15,10 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from modpack.bus import keys
+from scipy.spatial.transform import Rotation
+
 from modpack.bus.messages import BaseCommand, BaseState, CameraFrame, DepthFrame, JointCommand, JointState
+from modpack.modules.head.messages import HeadTarget
 from modpack.datasets.interpolate import rot6d_from_matrices
 from modpack.recording import layout
 from modpack.recording.stream_writer import StreamWriter
@@ -75,10 +78,6 @@ def write_episode(dataset: Path, cfg, seconds: float, seed: int, outcome: str = 
         put(keys.BASE_COMMAND, BaseCommand(x=base_cmd[0], y=base_cmd[1], yaw=base_cmd[2]), i + 1, t)
         put(keys.BASE_STATE, BaseState(pose=np.array(base_state), velocity=np.zeros(3)), i + 1, t)
         if head_pose:
-            from scipy.spatial.transform import Rotation
-
-            from modpack.modules.head.messages import HeadTarget
-
             yaw = 0.5 * float(_sweep(t, 7, phase, period))
             R = Rotation.from_euler("zy", [yaw, 0.3]).as_matrix()
             action = np.concatenate([[0.3, 0.0, 1.2 + 0.05 * yaw], rot6d_from_matrices(R)[0]])

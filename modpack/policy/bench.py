@@ -29,7 +29,7 @@ from modpack.config import compose
 from modpack.policy.data import GlobalBatches, SampleDataset, TrainingData, loader
 from modpack.policy.frames import FrameCache
 from modpack.policy.model.policy import DiffusionPolicy, PolicyShape
-from modpack.policy.model.vit import SIZES, resolve_encoder, resolve_layers
+from modpack.policy.model.vit import resolve
 
 PAPER = ["policy.vision_encoder=clip_vit_b16", "policy.image_size=224", "policy.n_layer=8", "policy.n_emb=256"]
 
@@ -59,8 +59,7 @@ def bench_data(overrides: list[str], dataset: Optional[Path], batches: int, epis
                                 width=int(cam.width), height=int(cam.height))
     try:
         data = TrainingData(dataset, cfg)
-        encoder = resolve_encoder(str(cfg.policy.vision_encoder), "cpu")
-        size = int(cfg.policy.image_size or SIZES[encoder].default_size)
+        _, size, _ = resolve(cfg.policy, "cpu")
         rows = []
         for w in worker_counts():
             progress(f"{w} workers: decoding frames")
@@ -96,18 +95,15 @@ def bench_data(overrides: list[str], dataset: Optional[Path], batches: int, epis
             tmp.cleanup()
 
 
-def _shape(cfg, encoder: str) -> PolicyShape:
+def _shape(cfg) -> PolicyShape:
+    """The CPU policy's shape for `cfg`, its input sizes from the robot config (what a
+    recording of it would give: each group's joints and gripper, each torque arm's joints)."""
     from modpack.datasets.samples import observation_spec
 
     spec = observation_spec(cfg)
     proprio = sum(len(g.joints) + (1 if g.get("gripper") is not None else 0) for g in cfg.robot.groups.values())
-    arms = len(spec.torque)
     joints = max((len(cfg.robot.groups[s.split("/", 1)[1]].joints) for s in spec.torque), default=0)
-    return PolicyShape(images=tuple(i.name for i in spec.images), proprio_dim=proprio, torque_arms=arms,
-                       torque_joints=joints, torque_history=spec.torque_history, action_dim=spec.action_dim,
-                       horizon=spec.horizon, n_obs_steps=spec.n_obs_steps, encoder=encoder,
-                       image_size=int(cfg.policy.image_size or SIZES[encoder].default_size),
-                       encoder_layers=resolve_layers(str(cfg.policy.vision_encoder), cfg.policy.encoder_layers, "cpu"))
+    return PolicyShape.for_spec(spec, cfg.policy, "cpu", proprio, len(spec.torque), joints)
 
 
 def _inputs(shape: PolicyShape, batch: int, timesteps: int = 100) -> dict[str, torch.Tensor]:
@@ -148,8 +144,8 @@ def bench_train(overrides: list[str], steps: int, chunks: int, paper_chunks: int
     rows = []
     for name, extra, n_chunks, train in (("default (CPU)", [], chunks, True), ("paper (CLIP ViT-B/16)", PAPER, paper_chunks, False)):
         cfg = compose([*overrides, *extra])
-        encoder = resolve_encoder(str(cfg.policy.vision_encoder), "cpu")
-        shape = _shape(cfg, encoder)
+        shape = _shape(cfg)
+        encoder = shape.encoder
         torch.manual_seed(0)
         policy = DiffusionPolicy(shape, cfg.policy, say=lambda line: None)
         blocks = f" ({shape.encoder_layers} blocks)" if shape.encoder_layers else ""

@@ -26,7 +26,7 @@ from modpack.policy.data import GlobalBatches, SampleDataset, TrainingData, defa
 from modpack.policy.frames import FrameCache
 from modpack.policy.errors import PolicyError
 from modpack.policy.model.policy import DiffusionPolicy, PolicyShape, check_policy_config, model_fields
-from modpack.policy.model.vit import SIZES, resolve_encoder, resolve_layers
+from modpack.policy.model.vit import resolve_encoder
 
 
 def default_run_dir(cfg) -> Path:
@@ -47,13 +47,8 @@ def dataset_path(cfg) -> Path:
 
 
 def policy_shape(data: TrainingData, cfg, device: torch.device) -> PolicyShape:
-    encoder = resolve_encoder(str(cfg.policy.vision_encoder), device.type)
-    arms, joints = data.torque_shape
-    return PolicyShape(images=tuple(i.name for i in data.spec.images), proprio_dim=int(data.split.train[0].proprio.shape[1]),
-                       torque_arms=arms, torque_joints=joints, torque_history=data.spec.torque_history,
-                       action_dim=data.spec.action_dim, horizon=data.spec.horizon, n_obs_steps=data.spec.n_obs_steps,
-                       encoder=encoder, image_size=int(cfg.policy.image_size or SIZES[encoder].default_size),
-                       encoder_layers=resolve_layers(str(cfg.policy.vision_encoder), cfg.policy.encoder_layers, device.type))
+    return PolicyShape.for_spec(data.spec, cfg.policy, device.type, int(data.split.train[0].proprio.shape[1]),
+                                *data.torque_shape)
 
 
 class Ema:
@@ -225,6 +220,7 @@ class Trainer:
                         break
                 report = EpochReport(epoch, step, float(np.mean(losses)) if losses else float("nan"), None, None,
                                      seen / max(1e-9, time.perf_counter() - t0), sched.get_last_lr()[0])
+                checkpoint_due = epoch + 1 == int(p.epochs) or step >= total or (epoch + 1) % int(p.checkpoint_every) == 0
                 if procs.main:
                     report.val_loss, report.action_error = validate(ema.model, val_set, procs.device, int(p.batch_size),
                                                                     int(p.seed))
@@ -234,8 +230,7 @@ class Trainer:
                             writer.add_scalar("epoch/val_loss", report.val_loss, step)
                             writer.add_scalar("epoch/action_error", report.action_error, step)
                         writer.flush()
-                    last = epoch + 1 == int(p.epochs) or step >= total
-                    if last or (epoch + 1) % int(p.checkpoint_every) == 0:
+                    if checkpoint_due:
                         result.checkpoint = out / "latest.pt"
                         checkpoint.save(result.checkpoint, {
                             "config": OmegaConf.to_yaml(cfg, resolve=True), "shape": shape.to_dict(),
@@ -252,7 +247,7 @@ class Trainer:
                     say(epoch_line(report, int(p.epochs)))
                 result.epochs.append(report)
                 distributed.barrier(procs)  # process 0's checkpoint is on disk for every process
-                if (epoch + 1 == int(p.epochs) or step >= total or (epoch + 1) % int(p.checkpoint_every) == 0):
+                if checkpoint_due:
                     result.checkpoint = out / "latest.pt"
         finally:
             if writer:

@@ -49,6 +49,9 @@ class DiTBlock(nn.Module):
         self.mlp = nn.Sequential(nn.Linear(n_emb, 4 * n_emb), nn.GELU(approximate="tanh"), nn.Linear(4 * n_emb, n_emb))
         self.ada = nn.Sequential(nn.SiLU(), nn.Linear(n_emb, 9 * n_emb))
         nn.init.zeros_(self.ada[1].weight), nn.init.zeros_(self.ada[1].bias)
+        one = torch.zeros(9, 1)
+        one[[1, 4, 7]] = 1.0  # the scales' 1 + scale
+        self.register_buffer("one", one, persistent=False)
 
     def memory_kv(self, memory: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         k, v = self.kv_cross(memory).chunk(2, dim=-1)
@@ -58,13 +61,7 @@ class DiTBlock(nn.Module):
         """(N x n_emb) step conditions -> N x 9 x n_emb: for each of the three sub-layers a
         shift, a scale (stored as 1 + scale) and a gate."""
         mod = self.ada(cond).reshape(len(cond), 9, -1)
-        return mod + self._one.to(mod.dtype)
-
-    @property
-    def _one(self) -> torch.Tensor:
-        one = torch.zeros(9, 1, device=self.ada[1].weight.device)
-        one[[1, 4, 7]] = 1.0
-        return one
+        return mod + self.one.to(mod.dtype)
 
     def forward(self, x: torch.Tensor, mod: torch.Tensor, kv: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
         # addcmul(a, b, c) = a + b * c: one operation where a small chunk on the CPU costs

@@ -25,7 +25,7 @@ from modpack.policy.errors import PolicyError
 from modpack.policy.model.dit import DiT
 from modpack.policy.model.normalizer import RangeNormalizer, StandardNormalizer
 from modpack.policy.model.torque import TorqueEncoder
-from modpack.policy.model.vit import build_encoder
+from modpack.policy.model.vit import build_encoder, resolve
 
 #: CLIP's image normalisation (also what the random-init encoders are trained with)
 IMAGE_MEAN = (0.48145466, 0.4578275, 0.40821073)
@@ -49,6 +49,15 @@ class PolicyShape:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def for_spec(cls, spec, p, device_type: str, proprio_dim: int, torque_arms: int, torque_joints: int) -> "PolicyShape":
+        """The shape of a policy for an ObservationSpec and the policy config, on this device."""
+        encoder, image_size, layers = resolve(p, device_type)
+        return cls(images=tuple(i.name for i in spec.images), proprio_dim=proprio_dim, torque_arms=torque_arms,
+                   torque_joints=torque_joints, torque_history=spec.torque_history, action_dim=spec.action_dim,
+                   horizon=spec.horizon, n_obs_steps=spec.n_obs_steps, encoder=encoder, image_size=image_size,
+                   encoder_layers=layers)
 
     @classmethod
     def from_dict(cls, d: dict) -> "PolicyShape":

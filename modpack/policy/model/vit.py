@@ -66,6 +66,12 @@ def resolve_layers(name: str, layers: Optional[int], device_type: str) -> Option
     return layers
 
 
+def resolve(p, device_type: str) -> tuple[str, int, Optional[int]]:
+    """The encoder the policy config asks for on this device: (name, image size, blocks)."""
+    name = resolve_encoder(str(p.vision_encoder), device_type)
+    return name, int(p.image_size or SIZES[name].default_size), resolve_layers(str(p.vision_encoder), p.encoder_layers, device_type)
+
+
 class QuickGELU(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return x * torch.sigmoid(1.702 * x)
