@@ -110,7 +110,7 @@ def _with_base_module(overrides):
 
 #: stages that compose a config from their overrides, and what more they do before starting
 COMPOSING = {"teleop", "record", "train", "bridge", "config show", "sim snapshot", "calibrate arms",
-             "calibrate webxr", "leader emulate"}
+             "calibrate webxr", "leader emulate", "deploy"}
 
 
 def check(words: list[str]) -> None:
@@ -125,6 +125,13 @@ def check(words: list[str]) -> None:
     overrides = list(ctx.params.get("overrides") or [])
     if stage == "calibrate webxr":
         overrides = _with_base_module(overrides)
+    if stage == "deploy":  # the robot and task come from the checkpoint; the rest must compose and plan
+        from modpack.cli.stages.deploy import CHECKPOINT
+        from modpack.deploy.plan import plan_deploy
+
+        assert any(CHECKPOINT.match(o) for o in overrides), "deploy needs checkpoint="
+        plan_deploy(compose([o for o in overrides if not CHECKPOINT.match(o)]), "checkpoint.pt")
+        return
     if stage == "train" and ctx.params.get("multirun"):
         from modpack.cli.stages.train import sweep
 

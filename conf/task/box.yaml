@@ -9,3 +9,4 @@ cameras: [head_left, head_right, left_wrist, right_wrist]
 use_torque: true
 obs_rate_hz: 10.0
 max_episode_s: 120.0
+execute: 16         # actions of each chunk deploy executes (paper: 16)

@@ -9,3 +9,4 @@ cameras: [head, left_wrist, right_wrist]
 use_torque: false
 obs_rate_hz: 10.0
 max_episode_s: 120.0
+execute: 8          # actions of each chunk deploy executes (paper: 8)

@@ -116,6 +116,7 @@ class SimState(Message):
     qpos: np.ndarray
     mocap: np.ndarray
     task: str
+    split: str = "demo"  # the scenario table the seed is drawn from: demo (recording) or rollout (deploy's evaluation)
 
 
 @message
@@ -124,3 +125,4 @@ class SimReset(Message):
     the robot put back at home (only simulated followers accept it)."""
 
     seed: int
+    split: str = "demo"  # which scenario table the seed picks from: demo or rollout (SimTask.reset)

@@ -171,6 +171,7 @@ class TaskConfig:
     use_torque: bool = False  # include arm joint torques as policy inputs
     obs_rate_hz: float = 10.0  # Hz, head-camera rate the data is synchronised to; (0, 60]
     max_episode_s: float = 120.0  # s, an episode longer than this is cut; (0, 3600]
+    execute: Optional[int] = None  # actions of each predicted chunk `modpack deploy` executes before the next chunk (paper: cloth 8, box 16); null: policy.n_action_steps; [1, 256]
     sim: Dict[str, Any] = field(default_factory=dict)  # the simulated scene's settings, typed by the task class's Params (modpack/tasks/<name>.py): object ranges, furniture sizes
 
 
@@ -220,6 +221,25 @@ class TrainConfig:
 
 
 # --------------------------------------------------------------------------- record
+@dataclass
+class DeployConfig:
+    checkpoint: Optional[str] = None  # the policy checkpoint (a latest.pt, or a run folder holding one); `modpack deploy checkpoint=PATH` sets it
+    execute: Optional[int] = None  # actions executed from each chunk before the next one plays; null: task.execute, else policy.n_action_steps; [1, 256]
+    command_rate_hz: float = 100.0  # Hz, rate the chunk's actions are interpolated to and sent on cmd/*; [1, 1000]
+    blend_s: float = 0.1  # s, a new chunk takes over from the playing one by a linear blend this long; [0, 2]
+    ramp_speed: float = 0.3  # rad/s (m/s for the base), the safe start moves from the measured pose to the first action at most this fast; (0, 3]
+    min_ramp_s: float = 0.5  # s, the shortest safe-start ramp; [0, 30]
+    max_observation_age: float = 1.0  # s, an observed stream older than this stops the episode (the robot holds); (0, 60]
+    latency_margin: float = 0.05  # s, the next chunk is asked for this long before the playing one would run out, beyond the measured inference time; [0, 10]
+    torch_threads: int = 1  # torch CPU threads of the policy process (small models run faster on one; the bridge keeps a core); [1, 64]
+    stop_on_success: bool = True  # in simulation, an unattended episode ends as soon as the task's success check holds for settle_s
+    settle_s: float = 1.0  # s the success check must hold before an episode ends on it; [0, 60]
+    rollouts: Optional[str] = None  # dataset name the rollouts are recorded into, under record.root; null: <task>_rollouts
+    out: Optional[str] = None  # folder of the evaluation (evaluation.json, success.png); null: <the checkpoint's folder>/eval
+    seed: int = 0  # seed of the DDIM noise of each chunk (with the episode and chunk number); [0, 4294967295]
+    policy_process: str = "modpack.deploy.policy_process:PolicyProcess"  # "package.module:Class" of the process that turns observations into chunks (a PolicyProcess subclass: another model, or a test double)
+
+
 @dataclass
 class RecordConfig:
     root: Optional[str] = None  # folder that holds one dataset folder per task; null: $XDG_DATA_HOME/modpack/datasets (~/.local/share/modpack/datasets)
@@ -298,11 +318,12 @@ class ModpackConfig:
     record: Optional[RecordConfig] = None  # record=default: where and how `modpack record` writes episodes
     policy: Optional[PolicyConfig] = None  # policy=diffusion
     train: TrainConfig = field(default_factory=TrainConfig)  # `modpack train`: dataset, run folder, device, resume
+    deploy: DeployConfig = field(default_factory=DeployConfig)  # `modpack deploy`: checkpoint, chunk execution, safe start, evaluation
     operator: OperatorConfig = MISSING  # operator=hardware | scripted
     bus: BusConfig = MISSING  # bus=local
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)  # what control loops ask of the operating system
     duration: Optional[float] = None  # s, stop the stage after this long; null runs until Ctrl-C; (0, 86400]; `modpack record episodes=N`: each episode's length
-    episodes: Optional[int] = None  # `modpack record` only: record this many episodes unattended, then stop; null: the operator starts and stops them; [1, 100000]
+    episodes: Optional[int] = None  # `modpack record` / `deploy`: record this many episodes unattended, then stop; null: the operator starts and stops them; [1, 100000]
     dashboard: bool = True  # show the live dashboard while running
     device: str = "auto"  # `modpack train` / `deploy`: torch device: auto (cuda when present, else cpu), cpu, cuda, cuda:N
     resume: bool = False  # `modpack train`: continue from the run folder's latest.pt (the policy, robot and action layout must match)

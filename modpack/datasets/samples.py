@@ -17,6 +17,7 @@ Nothing here imports torch: deploy builds its observations with the same functio
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -152,13 +153,74 @@ class EpisodeSamples:
         """Sample i: observation rows (history, padded with row 0) and the action chunk (padded
         with the last row), the base segment made relative to the base pose at anchor i."""
         n = len(self.anchors)
-        obs_rows = np.clip(np.arange(i - n_obs + 1, i + 1), 0, n - 1)
+        obs_rows = observation_rows(n, i, n_obs)
         act_rows = np.clip(np.arange(i, i + horizon), 0, n - 1)
         actions = self.actions[act_rows].copy()
         if self.base_slice is not None:
             actions[:, self.base_slice] = interpolate.relative_se2(actions[:, self.base_slice], self.base_pose[i])
         return {"obs_rows": obs_rows, "proprio": self.proprio[obs_rows], "torque": self.torque[obs_rows],
                 "frames": {k: v[obs_rows] for k, v in self.frames.items()}, "action": actions.astype(np.float32)}
+
+
+@dataclass
+class Observed:
+    """What the policy observes at each anchor (the arrays of EpisodeSamples, without actions)."""
+    frames: dict[str, np.ndarray]  # ImageInput.name -> N frame indices into its stream
+    proprio: np.ndarray  # N x P, float32
+    torque: np.ndarray  # N x arms x torque_history x joints (empty when not observed)
+    base_pose: np.ndarray  # N x 3, the measured base pose at each anchor (zeros without a base action)
+
+
+def observes_base(spec: ObservationSpec) -> bool:
+    return any(s.relative_to_base for s in spec.actions)
+
+
+def observe(spec: ObservationSpec, clocks: dict[str, np.ndarray], read: Callable[[str, str], np.ndarray],
+            anchors: np.ndarray) -> Observed:
+    """The observation at each anchor from every observed stream's samples: `clocks[stream]`
+    (times on the common clock, increasing) and `read(stream, column)` (their values, one row
+    per sample). Only samples at or before an anchor are used (`interpolate.preceding`). A
+    recorded episode and deploy's live buffers both come through here."""
+    anchors = np.asarray(anchors, float)
+    frames = {i.name: np.clip(np.searchsorted(clocks[i.stream], anchors, side="right") - 1, 0, None)
+              for i in spec.images}
+    proprio_parts = []
+    for stream, column in spec.proprio:
+        values = read(stream, column).reshape(len(clocks[stream]), -1)
+        proprio_parts.append(interpolate.preceding(clocks[stream], values, anchors))
+    proprio = np.concatenate(proprio_parts, axis=1).astype(np.float32)
+
+    if spec.torque:
+        offsets = -np.arange(spec.torque_history - 1, -1, -1) / spec.torque_rate_hz  # oldest first
+        query = (anchors[:, None] + offsets[None, :]).reshape(-1)
+        arms = []
+        for stream in spec.torque:
+            effort = read(stream, "effort").reshape(len(clocks[stream]), -1)
+            arms.append(interpolate.preceding(clocks[stream], effort, query).reshape(len(anchors), spec.torque_history, -1))
+        torque = np.stack(arms, axis=1).astype(np.float32)
+    else:
+        torque = np.zeros((len(anchors), 0, 0, 0), np.float32)
+
+    if observes_base(spec):
+        pose = read(keys.BASE_STATE, "pose").reshape(len(clocks[keys.BASE_STATE]), -1)[:, :3]
+        base_pose = interpolate.preceding(clocks[keys.BASE_STATE], pose, anchors)
+    else:
+        base_pose = np.zeros((len(anchors), 3))
+    return Observed(frames, proprio, torque, base_pose)
+
+
+def observation_rows(n_anchors: int, i: int, n_obs: int) -> np.ndarray:
+    """Rows of the observation history of anchor i: i-n_obs+1 .. i, padded with row 0."""
+    return np.clip(np.arange(i - n_obs + 1, i + 1), 0, n_anchors - 1)
+
+
+def live_anchors(frame_times: np.ndarray, rate_hz: float, n_obs: int) -> np.ndarray:
+    """Deploy's anchors: the newest head-camera frame and the n_obs-1 before it on a grid of
+    `rate_hz` going back from it (each the latest frame at or before its tick, as
+    `anchor_times` picks them), padded with the oldest, so the history has training's spacing."""
+    frames = np.asarray(frame_times, float)
+    ticks = frames[-1] - np.arange(n_obs - 1, -1, -1) / rate_hz
+    return frames[sync.hold_indices(frames, ticks)]
 
 
 def _require(ep: Episode, stream: str, what: str) -> None:
@@ -179,7 +241,7 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
         _require(ep, stream, "the torque input (task.use_torque)")
     for seg in spec.actions:
         _require(ep, seg.stream, f"the action segment {seg.name}")
-    base = any(s.relative_to_base for s in spec.actions)
+    base = observes_base(spec)
     if base:
         _require(ep, keys.BASE_STATE, "the relative base action")
 
@@ -194,9 +256,6 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
         raise DatasetError(f"{ep.name}: fewer than two head-camera frames after every stream started "
                            f"(at {spec.rate_hz:g} Hz)")
 
-    frames = {i.name: np.clip(np.searchsorted(clocks[i.stream], anchors, side="right") - 1, 0, None)
-              for i in spec.images}
-    proprio_parts = []
     cache: dict[tuple[str, str], np.ndarray] = {}
 
     def read(stream: str, column: str) -> np.ndarray:
@@ -204,27 +263,8 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
             cache[(stream, column)] = np.asarray(ep.read(stream, [column])[column], float)
         return cache[(stream, column)]
 
-    for stream, column in spec.proprio:
-        values = read(stream, column).reshape(len(clocks[stream]), -1)
-        proprio_parts.append(interpolate.preceding(clocks[stream], values, anchors))
-    proprio = np.concatenate(proprio_parts, axis=1).astype(np.float32)
-
-    if spec.torque:
-        offsets = -np.arange(spec.torque_history - 1, -1, -1) / spec.torque_rate_hz  # oldest first
-        query = (anchors[:, None] + offsets[None, :]).reshape(-1)
-        arms = []
-        for stream in spec.torque:
-            effort = read(stream, "effort").reshape(len(clocks[stream]), -1)
-            arms.append(interpolate.preceding(clocks[stream], effort, query).reshape(len(anchors), spec.torque_history, -1))
-        torque = np.stack(arms, axis=1).astype(np.float32)
-    else:
-        torque = np.zeros((len(anchors), 0, 0, 0), np.float32)
-
-    if base:
-        pose = read(keys.BASE_STATE, "pose").reshape(len(clocks[keys.BASE_STATE]), -1)[:, :3]
-        base_pose = interpolate.preceding(clocks[keys.BASE_STATE], pose, anchors)
-    else:
-        base_pose = np.zeros((len(anchors), 3))
+    seen = observe(spec, clocks, read, anchors)
+    frames, proprio, torque, base_pose = seen.frames, seen.proprio, seen.torque, seen.base_pose
 
     parts, base_slice, at = [], None, 0
     for seg in spec.actions:

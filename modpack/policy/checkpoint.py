@@ -114,3 +114,12 @@ def build_policy(ckpt: dict, weights: str = "model"):
 def latest(run_dir: Path) -> Optional[Path]:
     p = Path(run_dir) / "latest.pt"
     return p if p.is_file() else None
+
+
+def header(path: str) -> dict:
+    """What deploy composes its config from (config YAML, robot, action layout, shape), without
+    the weights; PolicyError as load does. Small enough to send back from a spawned process, so
+    the process that supervises a deploy run never imports torch."""
+    ckpt = load(Path(path))
+    return {"path": ckpt["path"], "config": ckpt["config"], "robot": ckpt["robot"], "layout": ckpt["layout"],
+            "shape": ckpt["shape"], "step": ckpt.get("step"), "epoch": ckpt.get("epoch")}

@@ -72,9 +72,11 @@ def writer_assignment(streams: list[StreamSpec], camera_writers: int) -> dict[st
     return {name: specs for name, specs in plan.items() if specs}
 
 
-def recorder_specs(cfg, streams: list[StreamSpec] | None = None) -> list[ProcessSpec]:
+def recorder_specs(cfg, streams: list[StreamSpec] | None = None, dataset: str | None = None,
+                   sim_split: str = "demo", success_hold: float | None = None) -> list[ProcessSpec]:
     """The writers, then the main recorder (started last: it opens the first episode only once
-    every writer is listening)."""
+    every writer is listening). `dataset`: the dataset's name under record.root (default: the
+    task's); `sim_split`, `success_hold`: see recording.sim_episodes.SimEpisodes."""
     streams = recorded_streams(cfg) if streams is None else streams
     assignment = writer_assignment(streams, cfg.record.camera_writers)
     # an episode open at shutdown is closed first: each gets the recorder's patience and more
@@ -85,5 +87,6 @@ def recorder_specs(cfg, streams: list[StreamSpec] | None = None) -> list[Process
 
     specs.append(ProcessSpec("recorder", RECORDER_TARGET, {
         "writers": list(assignment), "streams": [s.name for s in streams],
-        "sim_resets": SimEpisodes.wanted(cfg)}, stop_grace=grace))
+        "sim_resets": SimEpisodes.wanted(cfg), "dataset": dataset, "sim_split": sim_split,
+        "success_hold": success_hold}, stop_grace=grace))
     return specs

@@ -44,7 +44,7 @@ class Recorder(LoopProcess):
         self.rate_hz = 20.0
         self.writer_names: list[str] = list(self.options["writers"])
         self.stream_names: list[str] = list(self.options["streams"])
-        self.dataset = layout.dataset_dir(self.rcfg.root, cfg.task.name)
+        self.dataset = layout.dataset_dir(self.rcfg.root, str(self.options.get("dataset") or cfg.task.name))
         self.unattended: Optional[int] = cfg.get("episodes")
         self.episode_length = float(cfg.duration) if cfg.duration else float(cfg.task.max_episode_s)
         self.max_episode_s = float(cfg.task.max_episode_s)
@@ -90,7 +90,8 @@ class Recorder(LoopProcess):
         self.event_pub = bus.publisher(EPISODE_STREAM, EpisodeEvent)
         self.status_pub = bus.publisher(STATUS_STREAM, RecorderStatus)
         # a simulated task: seeded resets, success as outcome (the plan says whether the world has one)
-        self.sim = SimEpisodes(bus) if self.options.get("sim_resets") else None
+        self.sim = (SimEpisodes(bus, str(self.options.get("sim_split") or "demo"), self.options.get("success_hold"))
+                    if self.options.get("sim_resets") else None)
         self._ready_at = time.monotonic() + float(self.rcfg.settle_time)
 
     def _on_writer(self, msg: WriterStatus) -> None:
@@ -124,6 +125,8 @@ class Recorder(LoopProcess):
                 self.message = "write error: " + "; ".join(errors) + "; no new episode starts"
                 self._quit, self.done_reason = True, "write error"
                 self._stop(now, self.outcome, "write error")
+            elif self.unattended and self.sim is not None and self.sim.succeeded(now):
+                self._stop(now, "success", "task succeeded")
             elif self.unattended and now - self.started >= self.episode_length:
                 judged = self.sim.outcome() if self.sim is not None else None
                 self._stop(now, judged or str(self.rcfg.unattended_outcome), "duration reached")

@@ -21,7 +21,13 @@ RESET_RETRY = 1.0  # s between reset requests while sim/state does not show the 
 
 
 class SimEpisodes:
-    def __init__(self, bus):
+    def __init__(self, bus, split: str = "demo", success_hold: Optional[float] = None):
+        """`split`: the task's scenario table the seeds pick from (demo for recording, rollout
+        for deploy's evaluation); `success_hold`: s the success check must hold for an
+        unattended episode to end on it (None: episodes run their full length)."""
+        self.split = split
+        self.success_hold = success_hold
+        self._success_since: Optional[float] = None
         self.reset_pub = bus.publisher(keys.SIM_RESET, SimReset)
         bus.subscribe(keys.SIM_STATE, SimState, self._on_state)
         self.seed_seen: Optional[int] = None
@@ -39,8 +45,11 @@ class SimEpisodes:
         return keys.SIM_RESET in getattr(backend, "accepts", {})
 
     def _on_state(self, msg: SimState) -> None:
+        if msg.split != self.split:  # the world still shows the other table's episode
+            self.seed_seen, self.report, self._success_since = None, None, None
+            return
         if msg.seed != self.seed_seen:
-            self.seed_seen, self.report = int(msg.seed), None
+            self.seed_seen, self.report, self._success_since = int(msg.seed), None, None
         if msg.task:
             try:
                 self.report = json.loads(msg.task)
@@ -55,8 +64,17 @@ class SimEpisodes:
         now = time.monotonic()
         if self.pending != seed or now - self._asked_at > RESET_RETRY:
             self.pending, self._asked_at = seed, now
-            self.reset_pub.put(SimReset(seed=seed))
+            self.reset_pub.put(SimReset(seed=seed, split=self.split))
         return False
+
+    def succeeded(self, now: float) -> bool:
+        """True once the success check has held for `success_hold` s (never without one)."""
+        if self.success_hold is None or self.report is None or not self.report.get("success"):
+            self._success_since = None
+            return False
+        if self._success_since is None:
+            self._success_since = now
+        return now - self._success_since >= self.success_hold
 
     def outcome(self) -> Optional[str]:
         """success or failure by the task's check, or None without a report."""
@@ -67,5 +85,5 @@ class SimEpisodes:
     def attrs(self) -> dict:
         if self.report is None:
             return {}
-        return {"sim": {"seed": self.report.get("seed"), "scenario": self.report.get("scenario"),
+        return {"sim": {"seed": self.report.get("seed"), "split": self.split, "scenario": self.report.get("scenario"),
                         "success": self.report.get("success")}}

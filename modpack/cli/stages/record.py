@@ -54,6 +54,41 @@ class RecorderLink:
             pass
 
 
+def prepare_dataset(dataset, cfg, recover: bool, discard: bool) -> None:
+    """Settle a crash's uncommitted episodes, make the folder, check the disk (one line, exit 2)."""
+    settle_uncommitted(dataset, recover, discard)
+    try:
+        dataset.mkdir(parents=True, exist_ok=True)
+        free = shutil.disk_usage(dataset).free / 1e9
+    except OSError as err:
+        raise fail(f"cannot use the dataset folder {dataset}: {err.strerror or err}") from None
+    if free < float(cfg.record.min_free_gb):
+        raise fail(f"only {free:.1f} GB free on {dataset}'s disk (record.min_free_gb={cfg.record.min_free_gb})")
+
+
+def run_with_recorder(cfg, specs):
+    """Run the processes with the episode keys and the recorder's panel in the live view;
+    (the supervisor's report, the recorder link with the recorder's last report)."""
+    show_live = bool(cfg.dashboard) and console.is_terminal
+    run_for = None if cfg.episodes else cfg.duration
+    try:
+        with KeyReader() as keys:
+            link = RecorderLink(keys)
+            if show_live:
+                with Live(console=console, refresh_per_second=4, transient=True) as live:
+                    def on_tick(sup: Supervisor) -> None:
+                        link.tick(sup)
+                        # the recorder's panel first: a short terminal crops the bottom
+                        live.update(Group(record_panel(link.report), dashboard.live_view(sup)))
+
+                    report = Supervisor(cfg, specs, on_tick=on_tick).run(run_for)
+            else:
+                report = Supervisor(cfg, specs, on_tick=link.tick).run(run_for)
+    except BusError as err:
+        raise fail(str(err)) from None
+    return report, link
+
+
 def register(app: typer.Typer) -> None:
     @app.command(context_settings={"allow_extra_args": False})
     def record(
@@ -81,34 +116,11 @@ def register(app: typer.Typer) -> None:
         except (UnknownName, RobotModelError, MissingDevice) as err:
             raise fail(str(err)) from None
         dataset = layout.dataset_dir(cfg.record.root, cfg.task.name)
-        settle_uncommitted(dataset, recover, discard)
-        try:
-            dataset.mkdir(parents=True, exist_ok=True)
-            free = shutil.disk_usage(dataset).free / 1e9
-        except OSError as err:
-            raise fail(f"cannot use the dataset folder {dataset}: {err.strerror or err}") from None
-        if free < float(cfg.record.min_free_gb):
-            raise fail(f"only {free:.1f} GB free on {dataset}'s disk (record.min_free_gb={cfg.record.min_free_gb})")
+        prepare_dataset(dataset, cfg, recover, discard)
         specs = specs + recording
         console.print(f"[bold]modpack record[/] robot={cfg.robot.name} task={cfg.task.name} -> {dataset}")
         console.print(f"processes: {', '.join(s.name for s in specs)}")
-        show_live = bool(cfg.dashboard) and console.is_terminal
-        run_for = None if cfg.episodes else cfg.duration
-        try:
-            with KeyReader() as keys:
-                link = RecorderLink(keys)
-                if show_live:
-                    with Live(console=console, refresh_per_second=4, transient=True) as live:
-                        def on_tick(sup: Supervisor) -> None:
-                            link.tick(sup)
-                            # the recorder's panel first: a short terminal crops the bottom
-                            live.update(Group(record_panel(link.report), dashboard.live_view(sup)))
-
-                        report = Supervisor(cfg, specs, on_tick=on_tick).run(run_for)
-                else:
-                    report = Supervisor(cfg, specs, on_tick=link.tick).run(run_for)
-        except BusError as err:
-            raise fail(str(err)) from None
+        report, link = run_with_recorder(cfg, specs)
         console.print(dashboard.summary(report))
         done = (link.report or {}).get("done", [])
         console.print(episodes_table(done) if done else "no episode was recorded")

@@ -54,7 +54,7 @@ class MujocoFollower(Follower):
             self.task = build_task(self.task_cfg)
             self.scene = SimScene(self.robot_cfg, self.model, self.task)
         self.m, self.d = self.scene.m, self.scene.d
-        self.seed = 0
+        self.seed, self.split = 0, "demo"
         self._reset(0)
         self.has_base = self.robot_cfg.base is not None
         rates = [float(c.rate_hz) for c in self.robot_cfg.cameras.values()]
@@ -63,10 +63,10 @@ class MujocoFollower(Follower):
         self._next_report = 0.0
         self._gravity = self.m.opt.gravity.copy()
 
-    def _reset(self, seed: int) -> None:
-        self.seed = int(seed)
+    def _reset(self, seed: int, split: str = "demo") -> None:
+        self.seed, self.split = int(seed), str(split)
         if self.task is not None:
-            self.task.reset(self.scene, self.seed)
+            self.task.reset(self.scene, self.seed, self.split)
         else:
             self.scene.home()
         self._clock = None  # (wall, sim) time pair the simulation is locked to; set on the next read
@@ -155,12 +155,12 @@ class MujocoFollower(Follower):
         if self.task is not None and now >= self._next_report:
             report = self.task.report(self.scene)
             self._next_report = max(self._next_report + TASK_REPORT_PERIOD, now)
-        return [(keys.SIM_STATE, SimState(seed=self.seed, sim_time=float(self.d.time), qpos=self.d.qpos.copy(),
+        return [(keys.SIM_STATE, SimState(seed=self.seed, split=self.split, sim_time=float(self.d.time), qpos=self.d.qpos.copy(),
                                           mocap=mocap, task=report, stamp=time.monotonic()))]
 
     def handle(self, key: str, msg) -> bool:
         if key == keys.SIM_RESET:
-            self._reset(int(msg.seed))
+            self._reset(int(msg.seed), "rollout" if msg.split == "rollout" else "demo")
             self._next_state = self._next_report = 0.0
             return True
         return False

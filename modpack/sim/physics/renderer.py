@@ -54,7 +54,7 @@ class CameraRenderer(LoopProcess):
         task = build_task(self.cfg.get("task"))
         self.scene = SimScene(self.cfg.robot, RobotModel(self.cfg.robot), task)
         self.task = task
-        self.seed: int | None = None
+        self.seed: tuple[int, str] | None = None  # (seed, split) of the episode drawn
         self.renderers: dict[tuple[int, int], OffscreenRenderer] = {}
         for c in self.cameras.values():
             size = (int(c.height), int(c.width))
@@ -70,10 +70,10 @@ class CameraRenderer(LoopProcess):
 
     def _apply(self, state: SimState) -> None:
         scene = self.scene
-        if state.seed != self.seed:
+        if (state.seed, state.split) != self.seed:
             if self.task is not None:
-                self.task.reset(scene, state.seed)  # colours and fixed placements of this episode
-            self.seed = state.seed
+                self.task.reset(scene, state.seed, state.split)  # colours and fixed placements of this episode
+            self.seed = (state.seed, state.split)
         d = scene.d
         d.qpos[:] = state.qpos
         if scene.m.nmocap and len(state.mocap):

@@ -1,0 +1,87 @@
+"""The evaluation of a deploy run in simulation: success by scenario, as the paper reports it.
+
+Each rollout the recorder committed carries the task's verdict (`sim.success`, from the
+task's own success check when the episode ended) and its scenario (cloth colour x basket
+side; shelf). `evaluate` counts them per scenario in the order of the task's rollout table,
+`write` saves `evaluation.json` and `success.png` (a bar per scenario) in the output folder.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+from modpack.datasets.reader import Dataset, DatasetError
+
+
+def scenario_label(scenario: dict) -> str:
+    return ", ".join(f"{k}={v}" for k, v in scenario.items())
+
+
+def evaluate(rollouts: Path, names: list[str], task: str, checkpoint: str,
+             order: Optional[list[dict]] = None) -> dict:
+    """The evaluation of the episodes `names` of the rollouts dataset (a run's own)."""
+    episodes = []
+    dataset = Dataset(rollouts)
+    for name in names:
+        try:
+            ep = dataset.episode(name)
+            sim = ep.attrs.get("sim") or {}
+            committed = ep.committed
+        except DatasetError:
+            continue
+        if not committed or not sim:
+            continue
+        episodes.append({"episode": name, "seed": sim.get("seed"), "scenario": dict(sim.get("scenario") or {}),
+                         "success": bool(sim.get("success")), "stopped_by": ep.attrs.get("stopped_by", ""),
+                         "duration_s": ep.attrs.get("duration_s")})
+    rows: list[dict] = []
+    for scenario in order or []:
+        rows.append({"scenario": dict(scenario), "label": scenario_label(scenario), "success": 0, "total": 0})
+    for ep in episodes:
+        row = next((r for r in rows if r["scenario"] == ep["scenario"]), None)
+        if row is None:
+            row = {"scenario": ep["scenario"], "label": scenario_label(ep["scenario"]), "success": 0, "total": 0}
+            rows.append(row)
+        row["total"] += 1
+        row["success"] += int(ep["success"])
+    return {"checkpoint": checkpoint, "task": task, "episodes": episodes,
+            "by_scenario": [r for r in rows if r["total"]],
+            "success": sum(int(e["success"]) for e in episodes), "total": len(episodes)}
+
+
+def write(result: dict, out: Path) -> tuple[Path, Path]:
+    """evaluation.json and success.png in `out`, both written whole or not at all."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "evaluation.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(result, indent=2))
+    tmp.replace(path)
+    return path, plot(result, out / "success.png")
+
+
+def plot(result: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result["by_scenario"]
+    labels = [r["label"].replace(", ", "\n") for r in rows] + ["all"]
+    rates = [r["success"] / r["total"] for r in rows] + [result["success"] / max(1, result["total"])]
+    counts = [f"{r['success']}/{r['total']}" for r in rows] + [f"{result['success']}/{result['total']}"]
+    fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(labels), 3.2), dpi=120)
+    bars = ax.bar(range(len(labels)), [100 * r for r in rates], color=["#4c72b0"] * len(rows) + ["#333333"])
+    for bar, text in zip(bars, counts):
+        ax.text(bar.get_x() + bar.get_width() / 2, bar.get_height() + 2, text, ha="center", va="bottom", fontsize=8)
+    ax.set_xticks(range(len(labels)), labels, fontsize=8)
+    ax.set_ylim(0, 110)
+    ax.set_ylabel("success (%)")
+    ax.set_title(f"{result['task']}: {Path(result['checkpoint']).parent.name or result['checkpoint']}", fontsize=9)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    return path

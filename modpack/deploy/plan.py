@@ -1,0 +1,88 @@
+"""A deploy run's config (from the checkpoint) and its processes.
+
+The config is the one `modpack deploy` composes for the checkpoint's robot and task with the
+user's overrides, with what the policy was trained on taken from the checkpoint: the robot's
+action layout, the task's cameras, torque input and observation rate, and the whole policy
+section. An override that contradicts one of them is refused in one line; anything else
+(the backend, gains, the bus, deploy.*, record.*) is the user's.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Sequence
+
+from omegaconf import OmegaConf
+
+from modpack.deploy.commands import DeployError
+from modpack.deploy.messages import CHUNK_STREAM, PLAYER_STREAM, ActionChunk, PlayerState
+from modpack.recording.plan import recorded_streams, recorder_specs, stream_spec
+from modpack.runtime import registry
+from modpack.runtime.plan import bridge_spec
+from modpack.runtime.supervisor import ProcessSpec
+
+PLAYER_TARGET = "modpack.deploy.player:ChunkPlayer"
+
+#: what the policy was trained on: taken from the checkpoint, never from the user's overrides
+TRAINED = ("robot.name", "robot.action", "task.name", "task.cameras", "task.use_torque", "task.obs_rate_hz", "policy")
+
+
+def _named(overrides: Sequence[str], key: str) -> bool:
+    return any(re.match(rf"^[+~]{{0,2}}{re.escape(key)}([.=@]|$)", o) for o in overrides)
+
+
+def _select(cfg, key: str):
+    value = OmegaConf.select(cfg, key)
+    return OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
+
+
+def overrides_for(trained_cfg, user: Sequence[str]) -> list[str]:
+    """The overrides deploy composes with: the checkpoint's robot and task, then the user's."""
+    return [f"robot={trained_cfg.robot.name}", f"task={trained_cfg.task.name}", *user]
+
+
+def adopt_trained(cfg, trained_cfg, user: Sequence[str]) -> None:
+    """Put what the policy was trained on into `cfg`; DeployError for an override against it."""
+    for key in TRAINED:
+        mine, theirs = _select(cfg, key), _select(trained_cfg, key)
+        if mine == theirs:
+            continue
+        named = _named(user, key) or (key.startswith("robot.") and _named(user, "robot")) \
+            or (key.startswith("task.") and _named(user, "task"))
+        if named:
+            raise DeployError(f"the checkpoint was trained with {key}={_short(theirs)}; this run sets {_short(mine)}: "
+                              f"drop that override (deploy takes the robot, cameras, task and policy from the checkpoint)")
+        OmegaConf.update(cfg, key, OmegaConf.select(trained_cfg, key), merge=True)
+
+
+def _short(value) -> str:
+    text = str(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def sim_evaluation(cfg) -> bool:
+    """Whether the world takes seeded resets (a simulated task): then episodes=N evaluates."""
+    from modpack.recording.sim_episodes import SimEpisodes
+
+    return SimEpisodes.wanted(cfg)
+
+
+def rollouts_name(cfg) -> str:
+    return str(cfg.deploy.rollouts or f"{cfg.task.name}_rollouts")
+
+
+def plan_deploy(cfg, checkpoint: str) -> list[ProcessSpec]:
+    """Bridge (and its companions), the policy process, the chunk player, the recorder's
+    writers and main recorder. No device module runs: the policy is the operator."""
+    specs: list[ProcessSpec] = []
+    if not cfg.robot.bridge.remote:
+        specs.append(bridge_spec())
+        backend = registry.followers.get(cfg.robot.bridge.backend)
+        specs += [ProcessSpec(name, target) for name, target in backend.companions(cfg)]
+    specs.append(ProcessSpec("policy", str(cfg.deploy.policy_process), {"checkpoint": checkpoint}))
+    specs.append(ProcessSpec("player", PLAYER_TARGET))
+    # the recorder last: its first rollout opens once the policy and the player are listening
+    streams = recorded_streams(cfg) + [stream_spec(CHUNK_STREAM, ActionChunk), stream_spec(PLAYER_STREAM, PlayerState)]
+    hold = float(cfg.deploy.settle_s) if cfg.deploy.stop_on_success else None
+    specs += recorder_specs(cfg, streams, dataset=rollouts_name(cfg), sim_split="rollout", success_hold=hold)
+    return specs
