@@ -43,6 +43,9 @@ BENCH = [
     (["bench", "data", "robot=nope"], "bench data: config: unknown robot option 'nope'"),
     (["bench", "train", "--steps", "0"], "bench train: invalid value for '--steps'"),
     (["bench", "train", "policy.n_layer=0"], "bench train: config: policy.n_layer: 0 is outside"),
+    (["bench", "deploy", "--seconds", "1"], "bench deploy: invalid value for '--seconds'"),
+    (["bench", "deploy", "robot=nope"], "bench deploy: config: unknown robot option 'nope'"),
+    (["bench", "deploy", "--checkpoint", "/nonexistent/latest.pt"], "bench deploy: no checkpoint at /nonexistent/latest.pt"),
     (["bench", "bux"], "bench: no such command 'bux'"),
 ]
 
@@ -51,6 +54,8 @@ STAGES = [
     (["record", "task=nope"], "config: unknown task option 'nope'"),
     (["train", "task=nope"], "config: unknown task option 'nope'"),  # composed before torch loads
     (["train", "--multirun", "task=nope"], "config: unknown task option 'nope'"),
+    (["deploy", "checkpoint=/nonexistent/latest.pt"], "no checkpoint at /nonexistent/latest.pt"),
+    (["deploy", "--bogus"], "deploy: no such option: --bogus"),
     # a stage's own options: Typer's usage box before (the root app is OneLineUsage now)
     (["teleop", "--bogus"], "teleop: no such option: --bogus"),
     (["sim", "snapshot", "--seed", "-1"], "sim snapshot: invalid value for '--seed'"),

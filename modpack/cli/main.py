@@ -15,13 +15,14 @@ app = typer.Typer(
     name="modpack",
     cls=OneLineUsage,  # a usage error of any stage (an unknown option, a bad value) is one line, exit 2
     help="Teleoperate a mobile bimanual robot with leader arms, a phone and a headset, on the "
-    "real robot or its simulated follower, record demonstrations and train a diffusion policy on "
-    "them (deployment is not built yet).\n\n"
-    "Every stage (teleop, record, train, bridge, calibrate, config, leader) takes Hydra overrides as "
+    "real robot or its simulated follower, record demonstrations, train a diffusion policy on "
+    "them and deploy it (in simulation, a seeded evaluation).\n\n"
+    "Every stage (teleop, record, train, deploy, bridge, calibrate, config, leader) takes Hydra overrides as "
     "trailing arguments; `data` and the benches take options. For example:\n\n"
     "  modpack teleop robot=arx5 modules=\\[arms,base,head] operator=scripted\n\n"
     "  modpack record robot=arx5 modules=\\[arms,base,head] operator=scripted task=cloth episodes=2 duration=10\n\n"
-    "  modpack train task=cloth",
+    "  modpack train task=cloth\n\n"
+    "  modpack deploy checkpoint=runs/cloth/latest.pt robot.bridge.backend=mujoco episodes=25",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

@@ -27,6 +27,7 @@ BASE_STEPS_S = (5.0, 6.0)
 IK_S, VIDEO_START_S = 7.0, 5.0
 SIM_STEPS_S, SIM_STACK_START_S = (9.0, 11.0, 5.0), 20.0
 RECORD_START_S, CODECS_S = 20.0, (3.0, 10.0)  # s: synthetic frames, then MuJoCo renders
+DEPLOY_MODEL_S, DEPLOY_START_S = 40.0, 30.0  # s: the default policy made, a deploy run's start and stop
 
 
 def register(app: typer.Typer) -> None:
@@ -442,5 +443,50 @@ def register(app: typer.Typer) -> None:
         console.print(table)
         console.print("a chunk: the observation encoded once, then 16 DDIM steps of the DiT (policy.num_inference_steps); "
                       "deployment at 10 Hz with 8 actions a chunk needs a chunk in well under 0.8 s", highlight=False)
+
+    @bench_app.command("deploy")
+    def deploy(
+        overrides: Optional[List[str]] = typer.Argument(None, help="Hydra overrides for both runs, e.g. robot.bridge.backend=mujoco"),
+        seconds: float = typer.Option(20.0, min=5.0, max=3600, help="Seconds of each rollout."),
+        checkpoint: Optional[Path] = typer.Option(None, help="A checkpoint to run (default: the default CPU model, made first)."),
+    ) -> None:
+        """The command stream with a policy and with a policy that does no work (the floor), in one
+        run: bridge and player period error, the longest command gap, chunks, inference time, holds.
+
+        Both runs are the real deploy stack (bridge, policy process, chunk player, recorder) on
+        the kinematic follower unless an override picks another; cameras 320x240 at 15 Hz."""
+        from modpack.config import ConfigError, compose
+
+        with user_errors(ConfigError, prefix="bench deploy: "):
+            compose(["robot=arx5", "task=cloth", *(overrides or [])])  # a bad override fails before torch loads
+        if checkpoint is not None and not checkpoint.expanduser().is_file() and not (checkpoint.expanduser() / "latest.pt").is_file():
+            raise fail(f"bench deploy: no checkpoint at {checkpoint}")
+        from modpack.deploy.bench import SMALL_CAMERAS, bench_deploy
+        from modpack.deploy.commands import DeployError
+        from modpack.policy.errors import PolicyError
+
+        steps = ([] if checkpoint else [DEPLOY_MODEL_S]) + [seconds + DEPLOY_START_S] * 2
+        with user_errors(ConfigError, PolicyError, DeployError, prefix="bench deploy: "), \
+                BenchProgress("bench deploy", steps) as progress:
+            runs = bench_deploy(seconds, [*SMALL_CAMERAS, *(overrides or [])],
+                                checkpoint.expanduser() if checkpoint else None, free_tcp_port, progress)
+        table = Table(title=f"modpack bench deploy ({seconds:g} s rollouts)", title_justify="left")
+        for col in ("run", "bridge Hz", "bridge p50 ms", "bridge p99 ms", "player p99 ms", "command gap max ms",
+                    "chunks", "inference p50 ms", "p99 ms", "holds"):
+            table.add_column(col, justify="left" if col == "run" else "right")
+        for r in runs:
+            table.add_row(r.name, f"{r.bridge_hz:.0f}", f"{r.bridge_p50_ms:.3f}", f"{r.bridge_p99_ms:.3f}",
+                          f"{r.player_p99_ms:.3f}", f"{r.command_gap_max_ms:.1f}", str(r.chunks),
+                          "-" if r.inference_p50_ms is None else f"{r.inference_p50_ms:.0f}",
+                          "-" if r.inference_p99_ms is None else f"{r.inference_p99_ms:.0f}", str(r.holds))
+        console.print(table)
+        floor, real = runs
+        if floor.bridge_p99_ms > 0 and real.player_p99_ms > 0:
+            console.print(f"with the policy / the floor: bridge p99 {real.bridge_p99_ms / floor.bridge_p99_ms:.2f}x, "
+                          f"player p99 {real.player_p99_ms / floor.player_p99_ms:.2f}x; inference: observation to chunk "
+                          f"in the policy process; a hold: a chunk ran out before the next came", highlight=False)
+        for r in runs:
+            for failure in r.failures:
+                console.print(f"[red]{r.name}: {failure}[/]")
 
     app.add_typer(bench_app, name="bench")
