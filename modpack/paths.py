@@ -1,6 +1,6 @@
 """Where modpack's folders are: the ones it ships, and the user's state.
 
-Shipped: `conf/` (the Hydra tree) and `leader_arms/` sit at the repository root. A wheel
+Shipped: `conf/` (the Hydra tree), `leader_arms/` and `recipes/` sit at the repository root. A wheel
 carries them as `modpack/_data/...` (see pyproject's force-include). Everything that needs one
 of them asks this module, so nothing depends on the working directory.
 
@@ -52,6 +52,11 @@ def conf_dir() -> Path:
 def leader_arms_dir() -> Path:
     """Generated leader arms, one folder each."""
     return _data_dir("leader_arms")
+
+
+def recipes_dir() -> Path:
+    """The shipped recipes (`modpack run <name>`)."""
+    return _data_dir("recipes")
 
 
 def resolve_asset(ref: str) -> Path:
