@@ -2,7 +2,7 @@
 a done step is skipped and --force reruns it; a failed step stops the recipe and a rerun
 resumes from it; each kind resumes as it should (record: the episodes left; train:
 resume=true; deploy: a rewritten folder); steps that need a person stop the run; a real record
-stage killed mid-recipe resumes; the results table and plot.
+stage killed mid-recipe resumes; the results table and plot; every shipped recipe composes.
 
 Most tests run the runner on a stand-in for the modpack command (FAKE below: it logs its
 arguments and writes what the real stage would, in milliseconds), so they test the runner, not
@@ -30,6 +30,8 @@ from modpack.recipes.plan import steps
 from modpack.recording import layout as ds_layout
 from tests.conftest import wait_for
 
+REPO = Path(__file__).resolve().parents[1]
+RECIPES = sorted((REPO / "recipes").glob("*.yaml"))
 
 FAKE = textwrap.dedent('''
     """A stand-in for `modpack <stage> <overrides>`: logs its arguments, writes what the
@@ -163,6 +165,19 @@ def test_a_bad_recipe_is_one_line_and_exit_2(tmp_path, text, expected, hint):
     if hint:
         assert hint in lines[0], out
     assert not (tmp_path / "results").exists()
+
+
+def test_a_missing_recipe_and_a_bad_confirm_are_one_line_in_a_real_process(tmp_path):
+    """The same through the installed command (no traceback), and --confirm of a step that
+    needs no person, with its did-you-mean."""
+    path = _recipe(tmp_path, "stages:\n  - kind: person\n    id: setup\n    needs_person: Power the robot.\n")
+    for args, expected in [(["cloth_smi"], "no recipe file cloth_smi (shipped recipes, by name: box_sim, cloth_real, "
+                                           "cloth_sim); did you mean 'cloth_sim'?"),
+                           ([str(path), "--confirm", "setpu"], "has no step 'setpu' that needs a person (those that "
+                                                              "do: setup); did you mean 'setup'?")]:
+        proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "run", *args], capture_output=True,
+                              text=True, timeout=60, cwd=tmp_path)
+        assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and expected in proc.stderr, proc.stderr
 
 
 # ------------------------------------------------------------------ dry run, skip, force
@@ -522,3 +537,53 @@ def test_results_table_and_plot_from_evaluation_files(tmp_path):
     (files["wrist_cam"]).write_text(json.dumps({"checkpoint": "x", "task": "cloth", "success": 1, "total": 7}))
     with pytest.raises(results.EvaluationError, match="by_scenario: missing"):
         results.read_evaluation(files["wrist_cam"])
+
+
+# ------------------------------------------------------------------ the shipped recipes
+def _shipped_steps():
+    return [(recipe.stem, step) for recipe in RECIPES for step in steps(load(recipe))]
+
+
+SHIPPED = _shipped_steps()
+
+#: the paper's variants, as the composed config of each shipped recipe's train steps has them
+VARIANTS = {
+    ("cloth_sim", "head_cam"): (["head"], False), ("cloth_sim", "wrist_cam"): (["left_wrist", "right_wrist"], False),
+    ("cloth_sim", "all_cam"): (["head", "left_wrist", "right_wrist"], False),
+    ("cloth_real", "head_cam"): (["head"], False), ("cloth_real", "wrist_cam"): (["left_wrist", "right_wrist"], False),
+    ("cloth_real", "all_cam"): (["head", "left_wrist", "right_wrist"], False),
+    ("box_sim", "all_cam"): (["head_left", "head_right", "left_wrist", "right_wrist"], False),
+    ("box_sim", "head_cam"): (["head_left", "head_right"], False),
+    ("box_sim", "all_cam_torque"): (["head_left", "head_right", "left_wrist", "right_wrist"], True),
+}
+
+
+def test_the_shipped_recipes_are_there():
+    assert [r.stem for r in RECIPES] == ["box_sim", "cloth_real", "cloth_sim"]
+    assert {(r, s.variant) for r, s in SHIPPED if s.kind.name == "train"} == set(VARIANTS)
+    real = [s for r, s in SHIPPED if r == "cloth_real"]
+    gated = [s.id for s in real if s.kind.needs_person(s)]
+    assert gated[:4] == ["setup", "calibrate_arms", "calibrate_phone", "record"]  # calibration and demonstrations
+    assert all(s.kind.needs_person(s) for s in real if s.kind.name == "deploy")
+
+
+@pytest.mark.parametrize("recipe,step", SHIPPED, ids=[f"{r}:{s.id}" for r, s in SHIPPED])
+def test_every_shipped_recipe_step_composes(recipe, step, tmp_path):
+    """Every step's overrides compose and pass its stage's checks as `modpack run` checks them,
+    and its command line parses as the CLI would and composes as the README-commands test
+    checks a documented line (the real-device lines name their ports and headset)."""
+    from modpack.config import compose
+    from tests.test_readme_commands import check
+
+    lay = Layout(tmp_path / "out")
+    overrides = step.kind.check_overrides(step, lay)
+    if step.kind.runs_command:
+        cfg = compose(overrides)
+        step.kind.check_config(step, cfg)
+        assert cfg.task.name == step.task
+        if step.variant:
+            cameras, torque = VARIANTS[(recipe, step.variant)]
+            assert list(cfg.task.cameras) == cameras and bool(cfg.task.use_torque) == torque
+    words = step.kind.plan(step, lay, "new").words
+    if words is not None and words[0] != "deploy":  # deploy: not a command in this tree yet
+        check(["modpack", *words])
