@@ -53,3 +53,5 @@ stages:
       - policy.lr=0.0003
   - kind: deploy
     episodes: 25
+    overrides:
+      - duration=30    # s, a rollout's longest (it ends earlier on the task's success check)

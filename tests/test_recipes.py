@@ -193,8 +193,8 @@ def test_dry_run_prints_each_command_and_runs_nothing(tmp_path, fake):
             "--recover") in out
     assert (f"modpack train task=cloth 'task.cameras=[head]' train.dataset={out_dir / 'data' / 'cloth'} "
             f"train.out={out_dir / 'train' / 'a'}") in out
-    assert (f"modpack deploy checkpoint={out_dir / 'train' / 'b' / 'latest.pt'} episodes=4 "
-            f"deploy.out={out_dir / 'eval' / 'b'} record.root={out_dir / 'eval' / 'b' / 'rollouts'} task=cloth") in out
+    assert (f"modpack deploy checkpoint={out_dir / 'train' / 'b' / 'latest.pt'} deploy.out={out_dir / 'eval' / 'b'} "
+            f"episodes=4 record.root={out_dir / 'eval' / 'b' / 'rollouts'} task=cloth") in out
     assert fake() == [] and not out_dir.exists()
 
     assert _run(path)[0].exit_code == 0
@@ -585,5 +585,5 @@ def test_every_shipped_recipe_step_composes(recipe, step, tmp_path):
             cameras, torque = VARIANTS[(recipe, step.variant)]
             assert list(cfg.task.cameras) == cameras and bool(cfg.task.use_torque) == torque
     words = step.kind.plan(step, lay, "new").words
-    if words is not None and words[0] != "deploy":  # deploy: not a command in this tree yet
+    if words is not None:
         check(["modpack", *words])

@@ -1,8 +1,8 @@
-"""The evaluation of a deploy run in simulation: success by scenario, as the paper reports it.
+"""The evaluation of a deploy run: success by scenario, as the paper reports it.
 
-Each rollout the recorder committed carries the task's verdict (`sim.success`, from the
-task's own success check when the episode ended) and its scenario (cloth colour x basket
-side; shelf). `evaluate` counts them per scenario in the order of the task's rollout table,
+Each rollout the recorder committed in simulation carries the task's verdict (`sim.success`,
+from the task's own success check when the episode ended) and its scenario (cloth colour x
+basket side; shelf); on a robot, the outcome the operator gave it, in one row. `evaluate` counts them per scenario in the order of the task's rollout table,
 `write` saves `evaluation.json` and `success.png` (a bar per scenario) in the output folder.
 """
 
@@ -16,7 +16,7 @@ from modpack.datasets.reader import Dataset, DatasetError
 
 
 def scenario_label(scenario: dict) -> str:
-    return ", ".join(f"{k}={v}" for k, v in scenario.items())
+    return ", ".join(f"{k}={v}" for k, v in scenario.items()) or "every rollout"
 
 
 def evaluate(rollouts: Path, names: list[str], task: str, checkpoint: str,
@@ -31,10 +31,12 @@ def evaluate(rollouts: Path, names: list[str], task: str, checkpoint: str,
             committed = ep.committed
         except DatasetError:
             continue
-        if not committed or not sim:
+        if not committed or ep.outcome == "discard":
             continue
+        # a simulated task's own check; with a person at the robot, the outcome they gave
+        success = bool(sim.get("success")) if sim else ep.outcome == "success"
         episodes.append({"episode": name, "seed": sim.get("seed"), "scenario": dict(sim.get("scenario") or {}),
-                         "success": bool(sim.get("success")), "stopped_by": ep.attrs.get("stopped_by", ""),
+                         "success": success, "stopped_by": ep.attrs.get("stopped_by", ""),
                          "duration_s": ep.attrs.get("duration_s")})
     rows: list[dict] = []
     for scenario in order or []:

@@ -185,22 +185,23 @@ class Deploy(StageKind):
         return None if path.is_file() else f"no {path}"
 
     def _runner_overrides(self, step: Step, layout: Layout) -> list[str]:
-        return [f"episodes={step.stage.params.episodes}", f"record.root={layout.rollouts(step.variant)}"]
+        """episodes=N runs the rollouts unattended (a simulated robot); with a person at the
+        robot they start and stop each rollout with the keys, so no count is passed."""
+        unattended = [] if self.needs_person(step) else [f"episodes={step.stage.params.episodes}"]
+        return [*unattended, f"record.root={layout.rollouts(step.variant)}"]
 
     def plan(self, step: Step, layout: Layout, why: str) -> Plan:
         folder = layout.eval(step.variant)
-        runner = self._runner_overrides(step, layout)
-        out = Plan(words=["deploy", f"checkpoint={layout.checkpoint(step.variant)}", runner[0],
-                          f"deploy.out={folder}", runner[1], *step.overrides, *step.stage.options])
+        out = Plan(words=["deploy", f"checkpoint={layout.checkpoint(step.variant)}", f"deploy.out={folder}",
+                          *self._runner_overrides(step, layout), *step.overrides, *step.stage.options])
         if folder.exists():
             out.remove.append(folder)
             out.notes.append(f"rewriting {folder} (its evaluation and rollouts)")
         return out
 
     def check_overrides(self, step: Step, layout: Layout) -> list[str]:
-        # checkpoint= and deploy.out= are the deploy stage's own keys, which the runner fills
-        # in; the recipe's overrides are checked with the rest of the command
-        return [*step.overrides, *self._runner_overrides(step, layout)]
+        # checkpoint= names a file the train step has yet to write: the rest is checked
+        return [*step.overrides, *self._runner_overrides(step, layout), f"deploy.out={layout.eval(step.variant)}"]
 
     def finished(self, step: Step, layout: Layout) -> Optional[str]:
         path = layout.evaluation(step.variant)

@@ -113,8 +113,8 @@ def register(app: typer.Typer) -> None:
         console.print(dashboard.summary(report))
         done = (link.report or {}).get("done", [])
         console.print(episodes_table(done) if done else "no rollout was recorded")
-        if evaluating and done:
-            order = [s.as_dict() for s in registry.tasks.get(cfg.task.name).rollout_split]
+        if done:
+            order = [s.as_dict() for s in registry.tasks.get(cfg.task.name).rollout_split] if evaluating else []
             result = evaluation.evaluate(rollouts, [d["episode"] for d in done], str(cfg.task.name), path, order)
             json_path, plot_path = evaluation.write(result, out)
             console.print(scenario_table(result))
