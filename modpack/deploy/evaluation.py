@@ -33,15 +33,22 @@ def evaluate(rollouts: Path, names: list[str], task: str, checkpoint: str,
             continue
         if not committed or ep.outcome == "discard":
             continue
-        # a simulated task's own check; with a person at the robot, the outcome they gave
-        success = bool(sim.get("success")) if sim else ep.outcome == "success"
+        # a simulated task's own check; with a person at the robot, the outcome they gave; an
+        # unattended rollout of a world without a task check has no verdict (None: not counted)
+        if sim:
+            success = bool(sim.get("success"))
+        elif ep.attrs.get("stopped_by") == "operator" and ep.outcome in ("success", "failure"):
+            success = ep.outcome == "success"
+        else:
+            success = None
         episodes.append({"episode": name, "seed": sim.get("seed"), "scenario": dict(sim.get("scenario") or {}),
                          "success": success, "stopped_by": ep.attrs.get("stopped_by", ""),
                          "duration_s": ep.attrs.get("duration_s")})
     rows: list[dict] = []
     for scenario in order or []:
         rows.append({"scenario": dict(scenario), "label": scenario_label(scenario), "success": 0, "total": 0})
-    for ep in episodes:
+    judged = [ep for ep in episodes if ep["success"] is not None]
+    for ep in judged:
         row = next((r for r in rows if r["scenario"] == ep["scenario"]), None)
         if row is None:
             row = {"scenario": ep["scenario"], "label": scenario_label(ep["scenario"]), "success": 0, "total": 0}
@@ -50,7 +57,8 @@ def evaluate(rollouts: Path, names: list[str], task: str, checkpoint: str,
         row["success"] += int(ep["success"])
     return {"checkpoint": checkpoint, "task": task, "episodes": episodes,
             "by_scenario": [r for r in rows if r["total"]],
-            "success": sum(int(e["success"]) for e in episodes), "total": len(episodes)}
+            "success": sum(int(e["success"]) for e in judged), "total": len(judged),
+            "unjudged": len(episodes) - len(judged)}
 
 
 def write(result: dict, out: Path) -> tuple[Path, Path]:
