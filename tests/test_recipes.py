@@ -550,6 +550,7 @@ SHIPPED = _shipped_steps()
 VARIANTS = {
     ("cloth_sim", "head_cam"): (["head"], False), ("cloth_sim", "wrist_cam"): (["left_wrist", "right_wrist"], False),
     ("cloth_sim", "all_cam"): (["head", "left_wrist", "right_wrist"], False),
+    ("cloth_sim_quick", "head_cam"): (["head"], False),
     ("cloth_real", "head_cam"): (["head"], False), ("cloth_real", "wrist_cam"): (["left_wrist", "right_wrist"], False),
     ("cloth_real", "all_cam"): (["head", "left_wrist", "right_wrist"], False),
     ("box_sim", "all_cam"): (["head_left", "head_right", "left_wrist", "right_wrist"], False),
@@ -559,7 +560,7 @@ VARIANTS = {
 
 
 def test_the_shipped_recipes_are_there():
-    assert [r.stem for r in RECIPES] == ["box_sim", "cloth_real", "cloth_sim"]
+    assert [r.stem for r in RECIPES] == ["box_sim", "cloth_real", "cloth_sim", "cloth_sim_quick"]
     assert {(r, s.variant) for r, s in SHIPPED if s.kind.name == "train"} == set(VARIANTS)
     real = [s for r, s in SHIPPED if r == "cloth_real"]
     gated = [s.id for s in real if s.kind.needs_person(s)]
