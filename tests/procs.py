@@ -116,3 +116,10 @@ class ControlTicker(Ticker):
     """A Ticker that is a control loop (its stalls past bus.command_timeout are faults)."""
 
     realtime = True
+
+
+class IdleWork(Ticker):
+    """Background work at SCHED_IDLE (as the camera renderer runs): only CPU time nothing else wants."""
+
+    background = True
+    background_policy = "idle"

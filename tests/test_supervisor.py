@@ -215,3 +215,26 @@ def test_a_stopped_process_is_shown_stalled_and_a_stalled_control_loop_is_a_faul
 def test_an_unstopped_run_has_no_stall(port):
     report = Supervisor(_cfg(port), [ProcessSpec("control", "tests.procs:ControlTicker")]).run(duration=2.0)
     assert report.ok and report.stalls == {}, (report.failures, report.stalls)
+
+
+def test_background_work_at_idle_priority_stops_in_its_grace_on_a_busy_host(port):
+    """SCHED_IDLE gets no CPU while anything else runs: a stop must leave it, or a renderer on a
+    loaded machine misses its stop grace and is killed (found: `renderer: did not stop within 5 s`)."""
+    import multiprocessing
+
+    spinners = [multiprocessing.get_context("spawn").Process(target=_spin, args=(40.0,), daemon=True)
+                for _ in range(2 * (os.cpu_count() or 1))]
+    for p in spinners:
+        p.start()
+    try:
+        report = Supervisor(_cfg(port), [ProcessSpec("idle", "tests.procs:IdleWork")]).run(duration=2.0)
+    finally:
+        for p in spinners:
+            p.kill()
+    assert not [f for f in report.failures if "did not stop" in f.reason], report.failures
+
+
+def _spin(seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pass

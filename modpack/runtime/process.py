@@ -113,9 +113,12 @@ class _NotStarted(Exception):
 class _StopFlag:
     def __init__(self) -> None:
         self.stop = False
+        self.yielding = False  # the main thread runs as background work (SCHED_BATCH or SCHED_IDLE)
 
     def __call__(self, signum, frame) -> None:
         self.stop = True
+        if self.yielding:
+            _unyield_cpu()  # a stop is no background work: SCHED_IDLE would starve the teardown on a busy host
 
 
 def _yield_cpu(policy: str = "batch") -> None:
@@ -124,6 +127,14 @@ def _yield_cpu(policy: str = "batch") -> None:
     try:
         os.nice(BACKGROUND_NICE)
         os.sched_setscheduler(0, os.SCHED_IDLE if policy == "idle" else os.SCHED_BATCH, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+
+
+def _unyield_cpu() -> None:
+    """The normal scheduling class again for this thread (what it stops with gets a fair share)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     except (OSError, AttributeError):
         pass
 
@@ -198,6 +209,9 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
             # after setup: the bus's receiving threads exist and keep their priority (a starved
             # one drops messages); this thread and those it starts from now on (zarr's) yield
             _yield_cpu(loop.background_policy)
+            flag.yielding = True
+            if flag.stop:  # told to stop while it was changing class
+                _unyield_cpu()
         _check_no_torch(loop)
         pacer = RatePacer(loop.rate_hz)
         try:
