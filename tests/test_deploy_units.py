@@ -275,3 +275,32 @@ def test_a_new_chunk_takes_over_by_a_blend_not_a_jump():
     steps = np.abs(np.diff(sent, axis=0)).max()
     assert steps <= 1.0 / (0.2 * 100) + 1e-9  # spread over the 20 ticks of the blend
     assert np.allclose(sent[-1], jumped[0, left])
+
+
+# -- the evaluation ---------------------------------------------------------------------------
+def test_the_evaluation_counts_each_scenario_by_the_tasks_verdict_in_the_tables_order(tmp_path):
+    from modpack.datasets.synthetic_episodes import write_episode
+    from modpack.deploy.evaluation import evaluate, write
+    from modpack.recording import layout
+    from modpack.tasks.cloth import ClothTask
+
+    cfg = compose(["robot=arx5", "task=cloth"])
+    dataset = tmp_path / "cloth_rollouts"
+    layout.open_dataset(dataset, "cloth")
+    verdicts = [("pink", "left", True), ("blue", "right", False), ("pink", "left", False), (None, None, None)]
+    names = []
+    for seed, (cloth, basket, success) in enumerate(verdicts):
+        path = write_episode(dataset, cfg, 0.5, seed, outcome="failure", width=16, height=12)
+        sim = {} if cloth is None else {"sim": {"seed": seed, "split": "rollout", "success": success,
+                                                "scenario": {"cloth": cloth, "basket": basket}}}
+        layout.update_episode_attrs(path, {"stopped_by": "duration reached", **sim})
+        names.append(path.name)
+    order = [s.as_dict() for s in ClothTask.rollout_split]
+    result = evaluate(dataset, names, "cloth", "ckpt.pt", order)
+    rows = {r["label"]: (r["success"], r["total"]) for r in result["by_scenario"]}
+    assert rows == {"cloth=pink, basket=left": (1, 2), "cloth=blue, basket=right": (0, 1)}
+    assert [r["label"] for r in result["by_scenario"]] == ["cloth=pink, basket=left", "cloth=blue, basket=right"]
+    # the last rollout had no task check and nobody judged it: listed, not counted
+    assert (result["success"], result["total"], result["unjudged"]) == (1, 3, 1)
+    json_path, png = write(result, tmp_path / "eval")
+    assert json_path.is_file() and png.stat().st_size > 1000
