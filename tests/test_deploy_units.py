@@ -304,3 +304,28 @@ def test_the_evaluation_counts_each_scenario_by_the_tasks_verdict_in_the_tables_
     assert (result["success"], result["total"], result["unjudged"]) == (1, 3, 1)
     json_path, png = write(result, tmp_path / "eval")
     assert json_path.is_file() and png.stat().st_size > 1000
+
+
+# -- the config deploy runs with --------------------------------------------------------------
+def test_deploy_takes_what_the_policy_was_trained_on_and_refuses_an_override_against_it():
+    from modpack.deploy.plan import adopt_trained
+
+    trained = compose(["robot=arx5", "task=cloth", "task.cameras=[head]", "policy.n_layer=2"])
+    cfg = compose(["robot=arx5", "task=cloth"])
+    adopt_trained(cfg, trained, [])
+    assert list(cfg.task.cameras) == ["head"] and cfg.policy.n_layer == 2  # unnamed: the checkpoint's
+    user = ["policy.n_layer=5"]
+    with pytest.raises(DeployError, match=r"trained with policy.n_layer=2; this run sets 5"):
+        adopt_trained(compose(["robot=arx5", "task=cloth", *user]), trained, user)
+    user = ["task.cameras=[head]"]  # the same value as trained: no contradiction
+    adopt_trained(compose(["robot=arx5", "task=cloth", *user]), trained, user)
+
+
+def test_deploy_may_sample_in_fewer_ddim_steps_than_training():
+    from modpack.deploy.plan import adopt_trained
+
+    trained = compose(["robot=arx5", "task=cloth", "policy.num_inference_steps=16"])
+    user = ["policy.num_inference_steps=4"]
+    cfg = compose(["robot=arx5", "task=cloth", *user])
+    adopt_trained(cfg, trained, user)
+    assert cfg.policy.num_inference_steps == 4

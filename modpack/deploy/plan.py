@@ -25,6 +25,8 @@ PLAYER_TARGET = "modpack.deploy.player:ChunkPlayer"
 
 #: what the policy was trained on: taken from the checkpoint, never from the user's overrides
 TRAINED = ("robot.name", "robot.action", "task.name", "task.cameras", "task.use_torque", "task.obs_rate_hz", "policy")
+#: inside those, what deploy may choose: fewer DDIM steps trade quality for a faster chunk
+AT_DEPLOY = ("policy.num_inference_steps",)
 
 
 def _named(overrides: Sequence[str], key: str) -> bool:
@@ -43,6 +45,9 @@ def overrides_for(trained_cfg, user: Sequence[str]) -> list[str]:
 
 def adopt_trained(cfg, trained_cfg, user: Sequence[str]) -> None:
     """Put what the policy was trained on into `cfg`; DeployError for an override against it."""
+    chosen = {key: _select(cfg, key) for key in AT_DEPLOY if _named(user, key)}
+    for key, value in chosen.items():  # compared as trained, then set back
+        OmegaConf.update(cfg, key, OmegaConf.select(trained_cfg, key), merge=True)
     for key in TRAINED:
         mine, theirs = _select(cfg, key), _select(trained_cfg, key)
         if mine == theirs:
@@ -50,9 +55,21 @@ def adopt_trained(cfg, trained_cfg, user: Sequence[str]) -> None:
         named = _named(user, key) or (key.startswith("robot.") and _named(user, "robot")) \
             or (key.startswith("task.") and _named(user, "task"))
         if named:
+            key, mine, theirs = _first_difference(key, mine, theirs)
             raise DeployError(f"the checkpoint was trained with {key}={_short(theirs)}; this run sets {_short(mine)}: "
                               f"drop that override (deploy takes the robot, cameras, task and policy from the checkpoint)")
         OmegaConf.update(cfg, key, OmegaConf.select(trained_cfg, key), merge=True)
+    for key, value in chosen.items():
+        OmegaConf.update(cfg, key, value, merge=True)
+
+
+def _first_difference(key: str, mine, theirs) -> tuple[str, object, object]:
+    """The innermost key where two config values differ (policy -> policy.n_layer)."""
+    if isinstance(mine, dict) and isinstance(theirs, dict):
+        for k in list(theirs) + [k for k in mine if k not in theirs]:
+            if mine.get(k) != theirs.get(k):
+                return _first_difference(f"{key}.{k}", mine.get(k), theirs.get(k))
+    return key, mine, theirs
 
 
 def _short(value) -> str:

@@ -115,10 +115,14 @@ class PolicyProcess(LoopProcess):
         self.chunk_pub = bus.publisher(CHUNK_STREAM, ActionChunk)
 
     def build(self, ckpt):
-        """The policy a checkpoint holds (a test double overrides this)."""
+        """The policy a checkpoint holds (a test double overrides this), sampled in this run's
+        policy.num_inference_steps DDIM steps (deploy may choose fewer than training's)."""
         from modpack.policy import checkpoint
+        from modpack.policy.model.policy import schedulers
 
-        return checkpoint.build_policy(ckpt)
+        policy = checkpoint.build_policy(ckpt)
+        policy.ddpm, policy.ddim = schedulers(self.cfg.policy)
+        return policy
 
     def _buffer(self, stream: str, cls: type, columns: tuple[str, ...], keep: float) -> None:
         buf = self.buffers[stream] = StreamBuffer(columns, keep)
