@@ -140,7 +140,9 @@ def test_phone_drives_the_base_and_stale_input_holds_it(tmp_path, port):
     assert np.linalg.norm(np.array(first[:2]) - held[:2]) < 0.02 + 0.2 * (t_first - marks["resume"]), (first, held)
     for t, c in resumed:
         assert c[0] - held[0] < 0.2 * (t - marks["resume"]) + 0.05, (t - marks["resume"], c, held)
-    assert pose_at(marks["release"])[0] - held[0] > 0.02  # and drives on (0.2 m walked; an order of magnitude)
+    # and drives on: 0.2 m walked; held, it would not move at all (1e-4 above). CI's loaded host
+    # ran the simulated base in such slow motion that it got 18 mm, so only "it moves" is checked
+    assert pose_at(marks["release"])[0] - held[0] > 0.005
 
     # Deadman released: hold where the base is: cmd/base is the base's current pose, and the base
     # only brakes, from the speed it had, while the operator walks on 0.2 m. Not "still for the
