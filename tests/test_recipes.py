@@ -172,7 +172,7 @@ def test_a_missing_recipe_and_a_bad_confirm_are_one_line_in_a_real_process(tmp_p
     needs no person, with its did-you-mean."""
     path = _recipe(tmp_path, "stages:\n  - kind: person\n    id: setup\n    needs_person: Power the robot.\n")
     for args, expected in [(["cloth_smi"], "no recipe file cloth_smi (shipped recipes, by name: box_sim, cloth_real, "
-                                           "cloth_sim); did you mean 'cloth_sim'?"),
+                                           "cloth_sim, cloth_sim_quick); did you mean 'cloth_sim'?"),
                            ([str(path), "--confirm", "setpu"], "has no step 'setpu' that needs a person (those that "
                                                               "do: setup); did you mean 'setup'?")]:
         proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "run", *args], capture_output=True,
