@@ -39,7 +39,23 @@ def _register_stages() -> None:
 _register_stages()
 
 
+def _die_with_runner() -> None:
+    """A recipe step (MODPACK_DIE_WITH=<runner pid>) gets SIGTERM when the runner dies."""
+    import os
+
+    runner = os.environ.pop("MODPACK_DIE_WITH", None)
+    if not runner:
+        return
+    from modpack.runtime.process import PR_SET_PDEATHSIG, _prctl
+    import signal
+
+    _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if str(os.getppid()) != runner:  # it died before the request was made
+        raise SystemExit(143)
+
+
 def main() -> None:
+    _die_with_runner()
     app()
 
 

@@ -51,13 +51,14 @@ def environment() -> dict[str, str]:
     return env
 
 
-def _die_with_parent() -> None:  # in the child, before it runs: SIGTERM when the runner dies
-    try:
-        import ctypes
+def _child_environment() -> dict[str, str]:
+    return {**environment(), DIE_WITH: str(os.getpid())}
 
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+
+#: the runner's pid, for the child to ask for SIGTERM when the runner dies (modpack.cli.main).
+#: Not a preexec_fn: Python code between fork and exec deadlocks in a process with threads
+#: (found: every step hung in a futex when the runner ran inside a test process with zenoh's).
+DIE_WITH = "MODPACK_DIE_WITH"
 
 
 @dataclass
@@ -120,7 +121,7 @@ def run(words: list[str], log: Path, on_start: Callable[[int], None] = lambda pi
     terminal = _pty_for(sys.stdout)
     with open(log, "w") as log_file:
         proc = subprocess.Popen([*program(), *words], stdout=terminal[1] if terminal else subprocess.PIPE,
-                                stderr=subprocess.PIPE, env=environment(), preexec_fn=_die_with_parent)
+                                stderr=subprocess.PIPE, env=_child_environment())
         if terminal:
             os.close(terminal[1])
         streams = [_Stream(terminal[0] if terminal else proc.stdout.fileno(), sys.stdout,
