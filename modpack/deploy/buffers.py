@@ -19,6 +19,17 @@ from modpack.datasets import sync
 from modpack.recording.columns import capture_time
 
 
+def stale_reason(arrivals: dict, now: float, max_age: float) -> str:
+    """Why an observation is stale: the first stream (name -> its newest arrival, None: never)
+    older than `max_age`, or "" when every one is fresh. The player and the policy process both
+    stop an episode on it."""
+    for stream, arrived in arrivals.items():
+        if arrived is None or now - arrived > max_age:
+            age = "never received" if arrived is None else f"{now - arrived:.2f} s old"
+            return f"stale observation: {stream} {age} (deploy.max_observation_age={max_age:g})"
+    return ""
+
+
 class StreamBuffer:
     def __init__(self, columns: tuple[str, ...], keep_s: float):
         self.columns = columns

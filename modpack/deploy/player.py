@@ -31,6 +31,7 @@ import numpy as np
 from modpack.bus import keys
 from modpack.bus.messages import BaseCommand, BaseState, JointCommand, JointState
 from modpack.datasets import interpolate
+from modpack.deploy.buffers import stale_reason
 from modpack.deploy.commands import CommandLayout
 from modpack.deploy.messages import CHUNK_STREAM, PLAYER_STREAM, ActionChunk, PlayerState
 from modpack.recording.messages import CONTROL_STREAM, EPISODE_STREAM, EpisodeEvent, RecordControl
@@ -246,12 +247,7 @@ class ChunkPlayer(LoopProcess):
 
     def _stale(self, now: float) -> str:
         streams = [keys.state_stream(g) for g in self.layout.groups] + ([keys.BASE_STATE] if self.base_sub else [])
-        for stream in streams:
-            arrived = self.arrivals.get(stream)
-            if arrived is None or now - arrived > self.max_age:
-                age = "never received" if arrived is None else f"{now - arrived:.2f} s old"
-                return f"stale observation: {stream} {age} (deploy.max_observation_age={self.max_age:g})"
-        return ""
+        return stale_reason({s: self.arrivals.get(s) for s in streams}, now, self.max_age)
 
     def _send(self, row: np.ndarray) -> None:
         joints, grippers, base = self.layout.split(row)

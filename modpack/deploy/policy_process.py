@@ -23,7 +23,7 @@ import numpy as np
 from modpack.bus import keys
 from modpack.bus.messages import BaseState, CameraFrame, DepthFrame, JointState
 from modpack.datasets.samples import live_anchors, observation_spec, observe, observes_base
-from modpack.deploy.buffers import StreamBuffer
+from modpack.deploy.buffers import StreamBuffer, stale_reason
 from modpack.deploy.commands import ActionDecoder, DeployError
 from modpack.deploy.messages import CHUNK_STREAM, PLAYER_STREAM, ActionChunk, PlayerState
 from modpack.runtime.process import FatalError, LoopProcess
@@ -176,12 +176,7 @@ class PolicyProcess(LoopProcess):
                            commands=np.zeros((0, self.decoder.layout.dim)), inference_ms=0.0, stop=reason)
 
     def _stale(self, now: float) -> str:
-        for stream, buf in self.buffers.items():
-            arrived = buf.newest_arrival()
-            if arrived is None or now - arrived > self.max_age:
-                age = "never received" if arrived is None else f"{now - arrived:.2f} s old"
-                return f"stale observation: {stream} {age} (deploy.max_observation_age={self.max_age:g})"
-        return ""
+        return stale_reason({s: buf.newest_arrival() for s, buf in self.buffers.items()}, now, self.max_age)
 
     # ------------------------------------------------------------------ observation and inference
     def observation(self):
