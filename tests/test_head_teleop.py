@@ -65,6 +65,14 @@ def head_yaw(yaw: float) -> pin.SE3:
     return pin.SE3(Rotation.from_euler("z", yaw).as_matrix(), np.zeros(3))
 
 
+def base_arrived(pose, target, tolerance: float = 0.02) -> bool:
+    """Within 2 cm and 0.02 rad of (x, y, yaw); None (no state yet) is not there."""
+    if pose is None:
+        return False
+    dyaw = math.remainder(pose[2] - target[2], math.tau)
+    return math.hypot(pose[0] - target[0], pose[1] - target[1]) < tolerance and abs(dyaw) < tolerance
+
+
 def test_decoupling_follow_and_hold_against_a_fake_headset(port):
     """arx5 (6-DoF neck, so translation counts too), bridge + head module in processes; this
     test plays the operator: it drives the base and streams head poses from a body that is
@@ -129,6 +137,12 @@ def test_decoupling_follow_and_hold_against_a_fake_headset(port):
                 time.sleep(0.01)
             x, y, yaw = x + 0.6 * math.cos(yaw + 0.6), y + 0.6 * math.sin(yaw + 0.6), yaw + 1.2
             hold_for(1.5, "settle")
+            # a loaded host's bridge runs its ticks late and the base moves in slow motion: the
+            # settle goes on (head still) until the base is at the walk's end, 20 s at most
+            end = time.monotonic() + 20.0
+            while time.monotonic() < end and not base_arrived(history.at(time.monotonic()), (x, y, yaw)):
+                cmd.put(BaseCommand(x=x, y=y, yaw=yaw))
+                time.sleep(0.01)
             phase["name"] = "turn head"
             t0 = time.monotonic()
             while (t := time.monotonic() - t0) < 3.0:
@@ -163,7 +177,7 @@ def test_decoupling_follow_and_hold_against_a_fake_headset(port):
         return [m for p, _, m in log if p == name]
 
     # the base did turn and translate
-    walk_bases = [b for p, b in bases if p == "walk"]
+    walk_bases = [b for p, b in bases if p in ("walk", "settle")]
     assert abs(walk_bases[-1][2] - walk_bases[0][2]) > 0.8 and np.linalg.norm(walk_bases[-1][:2] - walk_bases[0][:2]) > 0.3
 
     # 1. base turning and translating, head still relative to the body: the neck stays still

@@ -53,6 +53,7 @@ def test_head_camera_reaches_the_headset_over_webrtc(robot, port):
         assert fake.video is not None, f"the headset was never told where the video is ({video.summary(time.monotonic())})"
         assert fake.video.frames >= 60, (fake.video.state, fake.video.error, video.summary(time.monotonic()))
         assert fake.webrtc_info[1] == video.port
+        received_frames = fake.video.frames  # before the sender's count: frames go on arriving
         now = time.monotonic()
         sent = video.summary(now)
         received = fake.video.last_image
@@ -60,7 +61,8 @@ def test_head_camera_reaches_the_headset_over_webrtc(robot, port):
         for i, colour in enumerate(COLOURS[: len(cameras)]):
             half = received[:, i * width:(i + 1) * width].reshape(-1, 3).mean(axis=0)
             np.testing.assert_allclose(half, colour[::-1], atol=25)  # BGR on the wire; lossy codec
-        assert sent["frames_sent"] >= fake.video.frames
+        # every frame received was handed over: a camera frame, or a blank while a camera had none
+        assert sent["frames_sent"] + sent["no_frame"] >= received_frames, sent
         # avp-stream paces at the camera's 30 Hz: the video flows and is not starved (an order
         # of magnitude; `modpack bench` has the figures, which a loaded machine misses)
         assert sent["rate_hz"] > 3, sent
