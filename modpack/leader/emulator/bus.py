@@ -129,6 +129,11 @@ class EmulatedArm:
             self.dropped_time += behind - self.MAX_STEPS * self.PHYSICS_DT
             self.t = now - self.MAX_STEPS * self.PHYSICS_DT
         stepped = False
+        modes = self.__dict__.get("_modes")
+        if modes is None:  # the servos' drives per Operating Mode (position PID, PWM), made at the first step
+            from modpack.leader.emulator.modes import ServoModes
+
+            modes = self._modes = ServoModes(self)
         while self.t + self.PHYSICS_DT <= now + 1e-12:
             stepped = True
             self.t += self.PHYSICS_DT
@@ -137,9 +142,11 @@ class EmulatedArm:
             if self.script.enabled and self.t >= self._next_target:
                 self._next_target = self.t + self.TARGET_PERIOD
                 self.body.hand.target = self._script_target(self.t)
-            self.body.step(self.motor_torques(), self.PHYSICS_DT)
+            tau, damping = modes.drive(self.PHYSICS_DT)
+            self.body.step(tau, self.PHYSICS_DT, damping)
         if stepped:
             self._publish_present()
+            modes.publish_current()
 
     def _publish_present(self) -> None:
         q, v = self.body.q.tolist(), self.body.v.tolist()

@@ -11,6 +11,12 @@ B the viscous friction, and the hand a 6-D spring-damper (K, D) from the tip fra
 target pose. Coulomb friction (with stiction) is then applied as bounded joint impulses by
 projected Gauss-Seidel on the same system, so a joint whose net torque stays below its
 friction does not creep.
+
+Joint stops are unilateral velocity constraints on the same system, solved before friction:
+a joint on its stop (or one that would pass it within the step) is locked there while the
+impulse that holds it pushes it into the stop, and the free joints move under the reduced
+dynamics (the locked joints' rows and columns taken out of the system). A stop is thus not a
+clip: the torque that a stop takes up does not reach the neighbouring joints.
 """
 
 from __future__ import annotations
@@ -94,6 +100,43 @@ class ArmBody:
         n = self.model.nv
         self._lower_tri = np.tril_indices(n, -1)  # where crba leaves M unfilled (it fills the upper triangle)
         self._diag = np.diag_indices(n)
+        self.locked = np.zeros(n, dtype=np.int8)  # -1: held on its lower stop, +1: on its upper, 0: free
+
+    @staticmethod
+    def _stop_solve(A: np.ndarray, rhs: np.ndarray, v_lo: np.ndarray, v_hi: np.ndarray,
+                    side: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Velocities v with A v = rhs + lam, v_lo <= v <= v_hi, and the stop impulses lam
+        pushing only out of a stop (lam_i >= 0 on a lower one, <= 0 on an upper one, 0 on a free
+        joint): an active set over the locked joints, warm-started from `side` (updated in
+        place). Returns v, the free joints and the inverse of their block of A (the reduced
+        system's, which friction then works on)."""
+        n = len(rhs)
+        for _ in range(2 * n + 2):
+            held = np.flatnonzero(side)
+            if not len(held):
+                free = np.arange(n)
+                W = np.linalg.inv(A)
+                v = W @ rhs
+            else:
+                free = np.flatnonzero(side == 0)
+                v = np.where(side < 0, v_lo, v_hi)
+                A_f = A[free]
+                W = np.linalg.inv(A_f[:, free])
+                v[free] = W @ (rhs[free] - A_f[:, held] @ v[held])
+            over = np.maximum(v - v_hi, v_lo - v)
+            over[held] = 0.0
+            k = int(np.argmax(over))
+            if over[k] > 1e-12:  # a free joint would pass its stop: it stops there
+                side[k] = 1 if v[k] > v_hi[k] else -1
+                continue
+            if len(held):
+                wrong = (A[held] @ v - rhs[held]) * side[held]  # the stops' impulses; > 0: one pulls its joint in
+                k = int(np.argmax(wrong))
+                if wrong[k] > 1e-12:  # so it lets go
+                    side[held[k]] = 0
+                    continue
+            break
+        return v, free, W
 
     @staticmethod
     def _friction_impulse(W: np.ndarray, v_free: np.ndarray, bound: np.ndarray) -> np.ndarray:
@@ -126,13 +169,16 @@ class ArmBody:
             stuck[worst] = False
         return lam
 
-    def step(self, tau_motor: np.ndarray, dt: float) -> None:
+    def step(self, tau_motor: np.ndarray, dt: float, motor_damping: Optional[np.ndarray] = None) -> None:
+        """One step under the motors' torques; `motor_damping` (N m s/rad per joint, taken
+        implicitly like the friction's viscous part) is the part of the motors' torque that goes
+        as -c v: a position loop's D term and the back-EMF of a voltage-driven (PWM) servo."""
         model, data, q, v = self.model, self.data, self.q, self.v
         A = pin.crba(model, data, q).copy()
         A[self._lower_tri] = A.T[self._lower_tri]  # M, symmetric
         h = pin.nonLinearEffects(model, data, q, v)
         rhs = A @ v + dt * (np.asarray(tau_motor, float) - h)
-        A[self._diag] += dt * self.viscous
+        A[self._diag] += dt * (self.viscous if motor_damping is None else self.viscous + motor_damping)
         hand = self.hand
         if hand.target is not None:
             pin.framesForwardKinematics(model, data, q)
@@ -147,11 +193,19 @@ class ArmBody:
             if hand.posture is not None and hand.stiffness > 0 and hand.posture_stiffness > 0:
                 A[self._diag] += dt * hand.posture_damping + dt * dt * hand.posture_stiffness
                 rhs += dt * hand.posture_stiffness * (hand.posture - q)
-        W = np.linalg.inv(A)
-        v_free = W @ rhs
-        v_new = v_free + W @ self._friction_impulse(W, v_free, dt * self.coulomb)
+        # stops first (unilateral constraints on the velocity after the step), then friction on
+        # the free joints' reduced system
+        side = self.locked
+        side[(side < 0) & (q > self.lower + 1e-9)] = 0  # a joint moved off its stop elsewhere (set_pose)
+        side[(side > 0) & (q < self.upper - 1e-9)] = 0
+        v_new, free, W = self._stop_solve(A, rhs, (self.lower - q) / dt, (self.upper - q) / dt, side)
+        if len(free) == len(side):
+            v_new = v_new + W @ self._friction_impulse(W, v_new, dt * self.coulomb)
+        elif len(free):
+            v_f = v_new[free]
+            v_new[free] = v_f + W @ self._friction_impulse(W, v_f, dt * self.coulomb[free])
         q_new = q + dt * v_new
-        # hard stops: inelastic
+        # the stops hold above; this only catches rounding (inelastic)
         low, high = q_new < self.lower, q_new > self.upper
         v_new[low & (v_new < 0)] = 0.0
         v_new[high & (v_new > 0)] = 0.0

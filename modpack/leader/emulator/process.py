@@ -10,6 +10,7 @@ parent dies. `EmulatorProcess` is the parent's handle.
 from __future__ import annotations
 
 import json
+import math
 import os
 import select
 import signal
@@ -18,6 +19,7 @@ import sys
 import termios
 import time
 import tty
+from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -41,13 +43,43 @@ class EmulatorOptions:
 
 
 QUIET_S = 0.0002  # s without an instruction before the physics runs (a tick's reads and writes come closer)
+RETURN_DELAY_UNIT = 2e-6  # s per step of Return Delay Time(9)
+HUNG_UP_POLL_S = 0.002  # s between looks at a port no client holds open (is one back?)
 
 
-def _make_pty() -> tuple[int, int, str]:
+def _make_pty() -> tuple[int, str]:
+    """A pseudo-terminal in raw mode; only its master side stays open here, so the port looks
+    like a free adapter (lsof/fuser find nobody on it, and a client's `fuser -k` kills nobody)."""
     master, slave = os.openpty()
     for fd in (master, slave):
         tty.setraw(fd, termios.TCSANOW)
-    return master, slave, os.ttyname(slave)
+    path = os.ttyname(slave)
+    os.close(slave)
+    return master, path
+
+
+def _status_packets(reply: bytes) -> list[tuple[int, bytes]]:
+    """The status packets in what an arm answered, each with the id of the servo whose Return
+    Delay Time it waits (a Fast Sync/Bulk Read's one packet: the first block's servo)."""
+    out = []
+    k = 0
+    while k + 7 <= len(reply):
+        dxl_id = reply[k + 4]
+        if dxl_id == 0xFE:  # fast status packet: the rest (it may stop short of its LEN)
+            out.append((reply[k + 9] if k + 9 < len(reply) else dxl_id, reply[k:]))
+            break
+        end = k + 7 + (reply[k + 5] | reply[k + 6] << 8)
+        out.append((dxl_id, reply[k:end]))
+        k = end
+    else:
+        if k < len(reply):  # a fragment (not from this emulator): sent as it is
+            out.append((-1, reply[k:]))
+    return out
+
+
+def _return_delay(arm, dxl_id: int) -> float:
+    servo = arm.servos.get(dxl_id)
+    return servo.table[9] * RETURN_DELAY_UNIT if servo is not None else 0.0
 
 
 def serve(options: EmulatorOptions, control_in, control_out) -> None:
@@ -79,7 +111,8 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
     now = time.monotonic()
     arms: dict[str, EmulatedArm] = {}
     fds: dict[int, str] = {}
-    keep: list[int] = []
+    hung: dict[int, float] = {}  # master fd -> when to look again whether a client holds its port
+    pending: dict[int, deque] = {}  # master fd -> (due, status packet) waiting out Return Delay Time
     ports: dict[str, str] = {}
     def build(k: int, name: str, now: float) -> EmulatedArm:
         mount = options.mounting.get(name)
@@ -96,25 +129,88 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
 
     for k, name in enumerate(options.arms):
         arm = build(k, name, now)
-        master, slave, path = _make_pty()
+        master, path = _make_pty()
         arms[name] = arm
         fds[master] = name
-        keep.append(slave)  # held open so the master never sees EIO between client sessions
+        hung[master] = now  # no client yet: the master reads EIO until one opens the port
         ports[name] = path
     control_out.write(json.dumps({"ports": ports, "pid": os.getpid()}) + "\n")
     control_out.flush()
     control_fd = control_in.fileno()
-    watched = list(fds) + [control_fd]
     next_check = now + 0.5
     last_input = now
+
+    def serve_bytes(fd: int, data: bytes, now: float) -> None:
+        """Answer what a client wrote; each status packet waits its servo's Return Delay Time
+        after the one before it in the same answer (a sync read's), the first after the
+        instruction's arrival, and never goes out before an earlier answer."""
+        nonlocal last_input
+        last_input = now
+        arm = arms[fds[fd]]
+        reply = arm.handle(data, now)  # answered from the registers (two physics steps old at most)
+        if not reply:
+            return
+        queue = pending.setdefault(fd, deque())
+        at = now
+        for dxl_id, packet in _status_packets(reply):
+            at += _return_delay(arm, dxl_id)
+            if queue:
+                at = max(at, queue[-1][0])
+            if at <= now and not queue:
+                send(fd, packet)
+            else:
+                queue.append((at, packet))
+
+    def send(fd: int, packet: bytes) -> None:
+        try:
+            os.write(fd, packet)
+        except OSError:
+            pass  # the client closed the port meanwhile: the answer is lost, as on a cut cable
+
+    def hang_up(fd: int, now: float) -> None:
+        hung[fd] = now + HUNG_UP_POLL_S
+        pending.pop(fd, None)
+
+    def read(fd: int, now: float) -> None:
+        try:
+            data = os.read(fd, 4096)
+        except OSError:  # EIO: no client holds the port open
+            hang_up(fd, now)
+            return
+        if not data:
+            hang_up(fd, now)
+            return
+        serve_bytes(fd, data, now)
+
+    def flush(now: float) -> None:
+        nonlocal last_input
+        for fd, queue in pending.items():
+            while queue and queue[0][0] <= now:
+                send(fd, queue.popleft()[1])
+                last_input = now  # the bus is busy until the client has had its answer
+
+    def next_due() -> float:  # the next answer to send, or the next look at a port no client holds
+        times = [q[0][0] for q in pending.values() if q]
+        return min(min(times, default=math.inf), min(hung.values(), default=math.inf))
+
     try:
         while not stop["flag"]:
             now = time.monotonic()
             due = min(arm.t for arm in arms.values()) + EmulatedArm.PHYSICS_DT
             quiet_at = last_input + QUIET_S
-            wake = max(due, min(quiet_at, due + EmulatedArm.PHYSICS_DT))
-            ready, _, _ = select.select(watched, [], [], max(0.0, wake - now))
+            wake = min(max(due, min(quiet_at, due + EmulatedArm.PHYSICS_DT)), next_due())
+            served = [fd for fd in fds if fd not in hung]
+            ready, _, _ = select.select(served + [control_fd], [], [], max(0.0, wake - now))
             now = time.monotonic()
+            flush(now)
+            for fd in [fd for fd, at in hung.items() if at <= now]:
+                # a hung-up port reads EIO at once; a port a client holds open (again) is quiet
+                # or has its first instruction waiting
+                if select.select([fd], [], [], 0)[0]:
+                    del hung[fd]
+                    read(fd, now)
+                else:
+                    del hung[fd]
             for fd in ready:
                 if fd == control_fd:
                     line = control_in.readline()
@@ -131,29 +227,27 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
                     control_out.write(json.dumps(reply) + "\n")
                     control_out.flush()
                     continue
-                try:
-                    data = os.read(fd, 4096)
-                except OSError:
-                    continue
-                last_input = now
-                arm = arms[fds[fd]]
-                reply = arm.handle(data, now)  # answered from the registers (two physics steps old at most)
-                if reply:
-                    os.write(fd, reply)
+                if fd not in hung:
+                    read(fd, now)
+            flush(time.monotonic())
             if now >= next_check:
                 next_check = now + 0.5
                 if os.getppid() != parent:
                     break
             due = min(arm.t for arm in arms.values()) + EmulatedArm.PHYSICS_DT
-            if now < due or (now < last_input + QUIET_S and now < due + EmulatedArm.PHYSICS_DT):
+            busy = now < last_input + QUIET_S or any(pending.values())  # an answer still waits out its delay
+            if now < due or (busy and now < due + EmulatedArm.PHYSICS_DT):
                 continue  # nothing to integrate yet, or the bus is busy and we are less than a step behind
-            # Physics one arm at a time; an instruction that arrives meanwhile is answered first.
+            # Physics one arm at a time; an instruction that arrives meanwhile is answered first
+            # (an answer that falls due during a step goes out after it: late, never early).
+            served = [fd for fd in fds if fd not in hung]
             for arm in arms.values():
-                if select.select(list(fds), [], [], 0)[0]:
+                if served and select.select(served, [], [], 0)[0]:
                     break
                 arm.advance(time.monotonic())
+                flush(time.monotonic())
     finally:
-        for fd in list(fds) + keep:
+        for fd in fds:
             try:
                 os.close(fd)
             except OSError:
