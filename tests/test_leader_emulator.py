@@ -166,9 +166,21 @@ def test_gravity_current_written_over_the_bus_holds_the_arm(emulator, motors):
     assert np.degrees(np.max(np.abs(end - start)[limits.actuated])) < 2.0
 
 
-def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, motors):
-    """The physics waits for a quiet bus, but never for long: under a client that pings with
-    no pause as long as the quiet time, the arm is still integrated in real time."""
+@pytest.fixture(scope="module")
+def eager_emulator():
+    """An emulator whose physics never waits for a quiet bus: the reference for what the waiting costs."""
+    options = EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": Q0}, wait_for_quiet_bus=False)
+    with EmulatorProcess(options) as emu:
+        yield emu
+
+
+def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, eager_emulator, motors):
+    """The physics waits for a quiet bus, but never for long: under a client that streams
+    Sync Writes (zero Goal Current, no status packets) faster than the emulator takes them in,
+    so that an instruction is always waiting, the arm is integrated as much as in an emulator
+    beside it that never waits for the bus, streamed to alike in the same second (both need
+    the same CPU for the same packets, so a loaded machine starves both alike: what it skips
+    then is no property of the loop)."""
     import os
     import termios
     import tty
@@ -176,31 +188,35 @@ def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, motors):
     def integrated(a: dict, b: dict) -> float:  # s of physics integrated (not skipped) from a to b
         return (b["t"] - a["t"]) - (b["dropped_time"] - a["dropped_time"])
 
-    # the floor: how much the emulator integrates in 0.5 s of a quiet bus on this machine now
-    # (a loaded machine starves it too, and time it skips then is no property of the loop)
-    quiet0 = emulator.state("left_arm")
-    time.sleep(0.5)
-    floor = integrated(quiet0, emulator.state("left_arm"))
-    fd = os.open(emulator.ports["left_arm"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-    tty.setraw(fd, termios.TCSANOW)
-    ping = p.build_packet(motors.servos[0].bus_id, p.PING, b"")
+    eager_emulator.reset()
+    fds = []
+    for emu in (emulator, eager_emulator):
+        fds.append(os.open(emu.ports["left_arm"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK))
+        tty.setraw(fds[-1], termios.TCSANOW)
+    ids = [j.bus_id for j in motors.joints if j.actuated]
+    zero = bytes([dxl.GOAL_CURRENT[0], 0, dxl.GOAL_CURRENT[1], 0]) + b"".join(bytes([i, 0, 0]) for i in ids)
+    burst = p.build_packet(p.BROADCAST_ID, p.SYNC_WRITE, zero) * 8
     try:
-        before, wall0 = emulator.state("left_arm"), time.monotonic()
-        while time.monotonic() - wall0 < 0.5:
-            os.write(fd, ping)
+        before, eager0, wall0 = emulator.state("left_arm"), eager_emulator.state("left_arm"), time.monotonic()
+        while time.monotonic() - wall0 < 1.0:
+            for fd in fds:
+                try:
+                    os.write(fd, burst)
+                except BlockingIOError:  # the emulator is behind: its input is full, the bus busy still
+                    pass
             time.sleep(0.00005)
-            try:
-                os.read(fd, 4096)
-            except BlockingIOError:
-                pass
-        state = emulator.state("left_arm")
+        state, eager = emulator.state("left_arm"), eager_emulator.state("left_arm")
     finally:
-        os.close(fd)
-    assert state["counters"]["packets"] > 200  # the bus was busy the whole time
-    # Most of the busy half second was integrated, as much as of the quiet one (unloaded it
-    # skips ~none; a loop that waited for a quiet bus skipped over a third).
-    busy = integrated(before, state)
-    assert busy > 0.75 * floor, (busy, floor)
+        for fd in fds:
+            os.close(fd)
+    assert state["counters"]["packets"] - before["counters"]["packets"] > 1000  # the bus was busy the whole time
+    # A loop that waited for a quiet bus, or that put off a step overdue whenever an
+    # instruction was waiting, integrates next to nothing here (0.000-0.006 s against the
+    # reference's 0.3-0.8 s, measured with a CPU-bound process beside them); this one as much
+    # as the reference, give or take how two emulators that both have more work than CPU
+    # happen to share it (0.56 to 1.7 times the reference's).
+    busy, floor = integrated(before, state), integrated(eager0, eager)
+    assert busy > floor / 3, (busy, floor)
 
 
 def test_dropped_replies_are_retried(emulator, motors, sync_read):

@@ -54,7 +54,9 @@ class FaultPlan:
 
 class EmulatedArm:
     PHYSICS_DT = 0.002  # s (implicit springs and damping keep the light wrist stable at this step)
-    MAX_STEPS = 4  # physics steps per call at most: behind that, time is dropped (the arm slows, the bus stays fast)
+    # s the physics catches up at most in one call (10 steps, 3-8 ms of work): behind that, time
+    # is dropped (the arm slows, the bus stays answered)
+    MAX_BEHIND = 0.02
     TARGET_PERIOD = 0.01  # s between updates of the scripted hand's target
 
     def __init__(self, motors: LeaderMotors, q0=None, mounting: Optional[Mounting] = None,
@@ -125,9 +127,9 @@ class EmulatedArm:
     def advance(self, now: float) -> None:
         """Integrate the physics up to `now` (s, same clock as start_time)."""
         behind = now - self.t
-        if behind > self.MAX_STEPS * self.PHYSICS_DT:
-            self.dropped_time += behind - self.MAX_STEPS * self.PHYSICS_DT
-            self.t = now - self.MAX_STEPS * self.PHYSICS_DT
+        if behind > self.MAX_BEHIND:
+            self.dropped_time += behind - self.MAX_BEHIND
+            self.t = now - self.MAX_BEHIND
         stepped = False
         modes = self.__dict__.get("_modes")
         if modes is None:  # the servos' drives per Operating Mode (position PID, PWM), made at the first step

@@ -40,6 +40,7 @@ class EmulatorOptions:
     faults: dict = field(default_factory=dict)  # arm -> {"drop_probability": p} applied at start
     fast_sync_read: bool = True  # the emulated firmware answers Fast Sync Read (False: firmware too old for it)
     slice_us: Optional[int] = None  # us, scheduler slice the emulator asks for, as the loop it answers does (realtime.cpu_slice_us)
+    wait_for_quiet_bus: bool = True  # False: the physics never waits for the bus (a reference: what the waiting costs)
 
 
 QUIET_S = 0.0002  # s without an instruction before the physics runs (a tick's reads and writes come closer)
@@ -139,6 +140,7 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
     control_fd = control_in.fileno()
     next_check = now + 0.5
     last_input = now
+    quiet_s = QUIET_S if options.wait_for_quiet_bus else 0.0
 
     def serve_bytes(fd: int, data: bytes, now: float) -> None:
         """Answer what a client wrote; each status packet waits its servo's Return Delay Time
@@ -197,7 +199,7 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
         while not stop["flag"]:
             now = time.monotonic()
             due = min(arm.t for arm in arms.values()) + EmulatedArm.PHYSICS_DT
-            quiet_at = last_input + QUIET_S
+            quiet_at = last_input + quiet_s
             wake = min(max(due, min(quiet_at, due + EmulatedArm.PHYSICS_DT)), next_due())
             served = [fd for fd in fds if fd not in hung]
             ready, _, _ = select.select(served + [control_fd], [], [], max(0.0, wake - now))
@@ -235,16 +237,25 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
                 if os.getppid() != parent:
                     break
             due = min(arm.t for arm in arms.values()) + EmulatedArm.PHYSICS_DT
-            busy = now < last_input + QUIET_S or any(pending.values())  # an answer still waits out its delay
+            # the bus is busy while an instruction came in the last quiet_s or an answer still
+            # waits out its Return Delay Time
+            busy = options.wait_for_quiet_bus and (now < last_input + quiet_s or any(pending.values()))
             if now < due or (busy and now < due + EmulatedArm.PHYSICS_DT):
                 continue  # nothing to integrate yet, or the bus is busy and we are less than a step behind
-            # Physics one arm at a time; an instruction that arrives meanwhile is answered first
-            # (an answer that falls due during a step goes out after it: late, never early).
+            # Physics one arm at a time; an instruction that arrives meanwhile is answered first,
+            # unless the arm is a whole step behind: then it is integrated all the same (up to
+            # now, or EmulatedArm.MAX_BEHIND), or a client that never pauses, or writes faster
+            # than this loop takes it in, would starve it (an answer that falls due during a
+            # step goes out after it: late, never early).
             served = [fd for fd in fds if fd not in hung]
             for arm in arms.values():
-                if served and select.select(served, [], [], 0)[0]:
+                t = time.monotonic()
+                if t < arm.t + EmulatedArm.PHYSICS_DT:
+                    continue
+                overdue = t >= arm.t + 2 * EmulatedArm.PHYSICS_DT
+                if options.wait_for_quiet_bus and not overdue and served and select.select(served, [], [], 0)[0]:
                     break
-                arm.advance(time.monotonic())
+                arm.advance(t)
                 flush(time.monotonic())
     finally:
         for fd in fds:
