@@ -129,11 +129,17 @@ def test_sdk_ping_read_write_on_the_pty(emulator, motors):
 def test_driver_configures_servos_and_reads_the_pose(emulator, motors, sync_read):
     with _driver(emulator, motors, sync_read=sync_read) as drv:
         assert drv.fast == (sync_read == "fast")
+        # the arm falls from Q0 (zero current): the reading is its pose at some moment between
+        # two looks at the emulator's true state (each joint falls one way; the registers are
+        # the pose of the physics' last step)
+        q0 = np.asarray(emulator.state("left_arm")["q"])
         reading = drv.read()
+        q1 = np.asarray(emulator.state("left_arm")["q"])
         drv.write_currents(np.zeros(len(drv.actuated_rows)))
         state = emulator.state("left_arm")
         assert reading.position.shape == (7,)
-        np.testing.assert_allclose(reading.position[:6], state["q"], atol=0.01)
+        lo, hi = np.minimum(q0, q1) - 0.01, np.maximum(q0, q1) + 0.01
+        assert np.all((reading.position[:6] >= lo) & (reading.position[:6] <= hi)), (q0, reading.position[:6], q1)
         # operating mode, current limit and watchdog as configured; passive joints stay off
         assert state["torque_on"] == [j.actuated for j in motors.joints]
         for j, limit in zip(motors.joints, state["current_limit_ma"]):
@@ -143,27 +149,52 @@ def test_driver_configures_servos_and_reads_the_pose(emulator, motors, sync_read
     assert emulator.state("left_arm")["torque_on"] == [False] * 6  # torque off on close
 
 
+REST = [0.0, 0.0, 0.0, -1.5708, 0.0, 0.0]  # joints 2-4 on their stops: with torque off nothing moves
+
+
 def test_gravity_current_written_over_the_bus_holds_the_arm(emulator, motors):
+    """Gravity compensation over the bus holds the arm where the hand leaves it: the arm rests
+    on its stops while the driver opens (torque off, nothing falls), the loop runs, the arm is
+    put at Q0 (as a hand would), the loop settles it, and then it holds for 2 s; released, it
+    falls (so what held it was the current, not friction or a stop)."""
     from modpack.modules.arms.control import ArmController, JointLimits, LeaderModel
 
     limits = JointLimits.build([j.actuated for j in motors.joints], [j.torque_per_current for j in motors.joints],
                                [j.current_limit_ma for j in motors.joints], damping=[0.1] * 6)
     ctl = ArmController(LeaderModel(motors.urdf), limits)
+    act = limits.actuated
+
+    def tick(drv):
+        r = drv.read()
+        drv.write_currents(ctl.step(r.position[:6], r.velocity[:6], 0.002)[act])
+        time.sleep(0.002)
+        return r
+
     def hold(drv, seconds):
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
-            r = drv.read()
-            drv.write_currents(ctl.step(r.position[:6], r.velocity[:6], 0.002)[limits.actuated])
-            time.sleep(0.002)
+            tick(drv)
 
+    emulator.set_pose("left_arm", REST)
     with _driver(emulator, motors) as drv:
-        # the arm falls with torque off from power-up until open() is done (a few ms, longer on
-        # a loaded machine): let compensation catch it, then measure what it holds
-        hold(drv, 0.3)
+        hold(drv, 0.05)
+        emulator.set_pose("left_arm", Q0)
+        # settled: the actuated joints at rest for 0.1 s (within 5 s, however loaded the machine)
+        still_since, deadline = None, time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            moving = np.max(np.abs(tick(drv).velocity[:6][act])) > 0.02
+            now = time.monotonic()
+            still_since = None if moving else (still_since or now)
+            if still_since is not None and now - still_since >= 0.1:
+                break
+        assert still_since is not None, "the compensated arm never came to rest"
         start = drv.read().position[:6]
+        assert np.all(np.abs(start - Q0)[act] < 0.2), start  # caught near where it was put, not on a stop
         hold(drv, 2.0)
         end = drv.read().position[:6]
-    assert np.degrees(np.max(np.abs(end - start)[limits.actuated])) < 2.0
+    assert np.degrees(np.max(np.abs(end - start)[act])) < 2.0
+    time.sleep(0.3)  # torque off: the arm falls
+    assert np.degrees(np.max(np.abs(np.asarray(emulator.state("left_arm")["q"]) - end)[act])) > 10.0
 
 
 @pytest.fixture(scope="module")
