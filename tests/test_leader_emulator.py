@@ -197,9 +197,10 @@ def test_gravity_current_written_over_the_bus_holds_the_arm(emulator, motors):
     assert np.degrees(np.max(np.abs(np.asarray(emulator.state("left_arm")["q"]) - end)[act])) > 10.0
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def eager_emulator():
-    """An emulator whose physics never waits for a quiet bus: the reference for what the waiting costs."""
+    """An emulator whose physics never waits for a quiet bus: the reference for what the waiting
+    costs (for one test: left running, its physics would load the machine under the tests after)."""
     options = EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": Q0}, wait_for_quiet_bus=False)
     with EmulatorProcess(options) as emu:
         yield emu
@@ -219,7 +220,6 @@ def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, eager_emulato
     def integrated(a: dict, b: dict) -> float:  # s of physics integrated (not skipped) from a to b
         return (b["t"] - a["t"]) - (b["dropped_time"] - a["dropped_time"])
 
-    eager_emulator.reset()
     fds = []
     for emu in (emulator, eager_emulator):
         fds.append(os.open(emu.ports["left_arm"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK))
@@ -240,6 +240,11 @@ def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, eager_emulato
     finally:
         for fd in fds:
             os.close(fd)
+        # the pty holds what the emulator had not read yet: let it take all of it in, or the
+        # next test's first instruction waits behind a second of Sync Writes
+        seen, deadline = -1, time.monotonic() + 5.0
+        while time.monotonic() < deadline and seen != (seen := emulator.state("left_arm")["counters"]["packets"]):
+            time.sleep(0.05)
     assert state["counters"]["packets"] - before["counters"]["packets"] > 1000  # the bus was busy the whole time
     # A loop that waited for a quiet bus, or that put off a step overdue whenever an
     # instruction was waiting, integrates next to nothing here (0.000-0.006 s against the

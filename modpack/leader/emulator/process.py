@@ -45,6 +45,8 @@ class EmulatorOptions:
 
 QUIET_S = 0.0002  # s without an instruction before the physics runs (a tick's reads and writes come closer)
 RETURN_DELAY_UNIT = 2e-6  # s per step of Return Delay Time(9)
+OVERDUE_STEPS = 4  # physics steps an overdue arm takes while an instruction waits (8 ms, about 1-2 ms of work)
+READ_BYTES = 1024  # read from a client at most per round (about 70 pings, 1 ms of answering): the rest waits
 HUNG_UP_POLL_S = 0.002  # s between looks at a port no client holds open (is one back?)
 
 
@@ -91,7 +93,9 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
     `QUIET_S` (the loop has finished its tick's reads and writes) or once it has fallen a
     whole step behind. Each step is stamped with its own time (`advance(now)` integrates in
     fixed steps up to now), so the delay changes when the work is done, not the motion; it
-    keeps the emulator from taking the CPU in the middle of the loop's tick.
+    keeps the emulator from taking the CPU in the middle of the loop's tick. A step overdue is
+    taken even while instructions wait (a few at a time, the bus served between them), and the
+    time an answer waits out its Return Delay Time is free for the physics.
     """
     from modpack.leader.dxl import load_motors
     from modpack.leader.emulator.bus import EmulatedArm, HandScript, Mounting
@@ -175,7 +179,7 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
 
     def read(fd: int, now: float) -> None:
         try:
-            data = os.read(fd, 4096)
+            data = os.read(fd, READ_BYTES)
         except OSError:  # EIO: no client holds the port open
             hang_up(fd, now)
             return
@@ -237,25 +241,27 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
                 if os.getppid() != parent:
                     break
             due = min(arm.t for arm in arms.values()) + EmulatedArm.PHYSICS_DT
-            # the bus is busy while an instruction came in the last quiet_s or an answer still
-            # waits out its Return Delay Time
-            busy = options.wait_for_quiet_bus and (now < last_input + quiet_s or any(pending.values()))
+            # The bus is busy while an instruction came in the last quiet_s. An answer that waits
+            # out its Return Delay Time leaves the emulator idle till then: the physics may run
+            # (flush() after each arm sends what fell due meanwhile, at most a step late).
+            busy = options.wait_for_quiet_bus and now < last_input + quiet_s
             if now < due or (busy and now < due + EmulatedArm.PHYSICS_DT):
                 continue  # nothing to integrate yet, or the bus is busy and we are less than a step behind
-            # Physics one arm at a time; an instruction that arrives meanwhile is answered first,
-            # unless the arm is a whole step behind: then it is integrated all the same (up to
-            # now, or EmulatedArm.MAX_BEHIND), or a client that never pauses, or writes faster
-            # than this loop takes it in, would starve it (an answer that falls due during a
-            # step goes out after it: late, never early).
+            # Physics one arm at a time, up to now (or EmulatedArm.MAX_BEHIND); an instruction
+            # that arrives meanwhile is answered first, unless the arm is a whole step behind:
+            # then it gets OVERDUE_STEPS all the same before the bus is served again, or a client
+            # that never pauses, or writes faster than this loop takes it in, would starve it
+            # (READ_BYTES keeps each round's share of the bus short). An answer that falls due
+            # during a step goes out after it: late, never early.
             served = [fd for fd in fds if fd not in hung]
             for arm in arms.values():
                 t = time.monotonic()
                 if t < arm.t + EmulatedArm.PHYSICS_DT:
                     continue
-                overdue = t >= arm.t + 2 * EmulatedArm.PHYSICS_DT
-                if options.wait_for_quiet_bus and not overdue and served and select.select(served, [], [], 0)[0]:
+                waiting = options.wait_for_quiet_bus and served and bool(select.select(served, [], [], 0)[0])
+                if waiting and t < arm.t + 2 * EmulatedArm.PHYSICS_DT:
                     break
-                arm.advance(t)
+                arm.advance(t, max_steps=OVERDUE_STEPS if waiting else None)
                 flush(time.monotonic())
     finally:
         for fd in fds:
