@@ -7,14 +7,18 @@
   (0x05) were not answered;
 - writes of part of a register were taken, an undefined address got Data Length Error instead
   of Access Error, a status packet (0x55) from the client got an Instruction Error;
-- Goal Current beyond Current Limit.
+- Goal Current beyond Current Limit;
+- the control table started with zeros where a servo holds its factory values (Position P
+  Gain, Velocity PI Gains, PWM Limit, the voltage and temperature limits, ...).
 
 The instruction and status packets are the byte-exact examples of the DYNAMIXEL Protocol 2.0
 page of the ROBOTIS e-manual, https://emanual.robotis.com/docs/en/dxl/protocol2/ (page source:
 docs/en/dxl/protocol2.md of ROBOTIS-GIT/emanual; the Fast Bulk Read section is in its fork
 Jonathon-RINC/RINC-eManual at 40a1ffe5503f24766caadf08968cea4f90c6a120, as cited by
-tests/test_dxl_emanual_packets.py): "Reg Write", "Action", "Bulk Read", "Bulk Write" and
-"Fast Bulk Read (0x9A)", each with the servos set up as its conditions say. The error numbers
+tests/test_dxl_emanual_packets.py): "Reg Write", "Action", "Bulk
+Read", "Bulk Write" and "Fast Bulk Read (0x9A)", each with the servos set up as its conditions
+say. The factory values are the "Default Value" columns of the models' control tables
+(docs/en/dxl/x/<model>.md of the same repository). The error numbers
 are that page's "Error" table: Result Fail 0x01, Instruction Error 0x02, CRC Error 0x03, Data
 Range Error 0x04, Data Length Error 0x05, Data Limit Error 0x06, Access Error 0x07.
 """
@@ -148,6 +152,8 @@ def test_fast_bulk_read_stops_short_at_a_silent_servo(arm):
 
 def test_bulk_write_applies_the_emanual_example_without_a_status_packet(arm):
     servos = _servos(arm, "XM430-W210-T", 38, [1, 2])
+    servos[1].table[32:34] = (150).to_bytes(2, "little")  # the example writes the factory's values:
+    servos[2].table[31] = 70  # start from others, or nothing shows it was written
     assert arm.handle(BULK_WRITE_INSTRUCTION, 0.0) == b""
     assert bytes(servos[1].table[32:34]) == _hex("A0 00")  # Max Voltage Limit 160
     assert servos[2].table[31] == 0x50  # Temperature Limit 80
@@ -180,6 +186,65 @@ def test_reg_write_is_checked_when_registered(arm):
     # 2 of Goal Position's 4 bytes
     assert arm.handle(p.build_packet(1, p.REG_WRITE, _hex("74 00 00 02")), 0.0) == p.status_packet(1, p.ERR_DATA_LENGTH)
     assert arm.handle(ACTION_INSTRUCTION, 0.0) == p.status_packet(1, p.ERR_INSTRUCTION)  # nothing registered
+
+
+# ---------------------------------------------------------------------------- factory values
+
+# (Temperature Limit, Max / Min Voltage Limit, PWM Limit, Current Limit, Velocity Limit, Shutdown,
+# Velocity I / P Gain, Position D / I / P Gain), each model's e-manual control table
+EMANUAL_DEFAULTS = {
+    "XL330-M288-T": (70, 70, 35, 885, 1750, 445, 53, 1600, 180, 0, 0, 400),
+    "XC330-T288-T": (70, 140, 55, 885, 910, 320, 52, 1200, 40, 0, 0, 900),
+    "XL430-W250-T": (72, 140, 60, 885, None, 415, 52, 1000, 100, 4000, 0, 640),
+    "XM430-W210-T": (80, 160, 95, 885, 1193, 330, 52, 1920, 100, 0, 0, 800),
+    "XM430-W350-T": (80, 160, 95, 885, 1193, 200, 52, 1920, 100, 0, 0, 800),
+    "XM540-W270-T": (80, 160, 95, 885, 2047, 128, 52, 1920, 100, 0, 0, 800),
+}
+DEFAULT_REGISTERS = ((31, 1), (32, 2), (34, 2), (36, 2), (38, 2), (44, 4), (63, 1),
+                     (76, 2), (78, 2), (80, 2), (82, 2), (84, 2))
+# shared by every X-series model: ID, Baud Rate, Return Delay Time, Operating Mode, Secondary ID,
+# Protocol Type, Moving Threshold, Max / Min Position Limit, Status Return Level
+COMMON_DEFAULTS = {(7, 1): 1, (8, 1): 1, (9, 1): 250, (11, 1): 3, (12, 1): 255, (13, 1): 2, (24, 4): 10,
+                   (48, 4): 4095, (52, 4): 0, (68, 1): 2}
+
+
+def _table(servo: EmulatedServo, regs) -> tuple:
+    return tuple(int.from_bytes(servo.table[a:a + n], "little") for a, n in regs)
+
+
+@pytest.mark.parametrize("model", sorted(EMANUAL_DEFAULTS))
+def test_a_servo_powers_up_with_its_factory_values(model):
+    """Before: zeros everywhere but ID, Baud Rate, Return Delay Time, Operating Mode, Status
+    Return Level and Current Limit (a position-mode client got P Gain 0 and a limp servo until
+    the emulator's first physics step wrote some; XC330 got 400 for its 900)."""
+    servo = EmulatedServo(1, load_catalog()[model])
+    want = EMANUAL_DEFAULTS[model]
+    regs = [r for r, w in zip(DEFAULT_REGISTERS, want) if w is not None]
+    assert _table(servo, regs) == tuple(w for w in want if w is not None)
+    assert _table(servo, COMMON_DEFAULTS) == tuple(COMMON_DEFAULTS.values())
+    if want[4] is None:  # XL430: no Current Limit / Goal Current at all
+        assert servo.read(38, 2)[0] == p.ERR_ACCESS
+
+
+def test_the_driver_leaves_the_factory_gains_and_pwm_limit(sdk_port):
+    """The driver configures Return Delay Time, Operating Mode, Current Limit and the watchdog,
+    nothing else: gains and PWM Limit read over the bus after open() are the factory's."""
+    from modpack.leader.driver import LeaderDriver
+
+    emu, port, ph = sdk_port
+    motors = load_motors(ARX)
+    limits = [j.current_limit_ma if j.actuated else None for j in motors.joints]
+    port.closePort()  # the driver opens the port itself
+    try:
+        with LeaderDriver("left_arm", emu.ports["left_arm"], motors, 4_000_000, limits, latency_ms=16.0, retries=5):
+            pass
+    finally:
+        assert port.openPort() and port.setBaudRate(4_000_000)
+    gains = ((36, 2), (76, 2), (78, 2), (80, 2), (82, 2), (84, 2))
+    for row in motors.servos:
+        want = EMANUAL_DEFAULTS[row.servo]
+        got = tuple(ph.readTxRx(port, row.bus_id, a, n)[0] for a, n in gains)
+        assert tuple(int.from_bytes(bytes(g), "little") for g in got) == (want[3],) + want[7:], row.servo
 
 
 # ---------------------------------------------------------------------------- framing, with times

@@ -20,6 +20,7 @@ from modpack.leader import dxl
 from modpack.leader.catalog import load_catalog
 from modpack.leader.dxl import LeaderMotors
 from modpack.leader.emulator import protocol as p
+from modpack.leader.emulator.modes import ServoModes
 from modpack.leader.emulator.physics import ArmBody
 from modpack.leader.emulator.servo import EmulatedServo
 
@@ -100,6 +101,7 @@ class EmulatedArm:
         self._next_target = start_time
         # refused_writes: Sync/Bulk Write data a servo refused (no status packet tells the client)
         self.counters = {"packets": 0, "crc_rejected": 0, "dropped": 0, "corrupted": 0, "refused_writes": 0}
+        self.modes = ServoModes(self)  # the servos' drives per Operating Mode (position PID, PWM)
         self._publish_present()
 
     # ---------------------------------------------------------------- physics
@@ -134,11 +136,7 @@ class EmulatedArm:
         if max_steps is not None:
             now = min(now, self.t + (max_steps + 0.5) * self.PHYSICS_DT)
         stepped = False
-        modes = self.__dict__.get("_modes")
-        if modes is None:  # the servos' drives per Operating Mode (position PID, PWM), made at the first step
-            from modpack.leader.emulator.modes import ServoModes
-
-            modes = self._modes = ServoModes(self)
+        modes = self.modes
         while self.t + self.PHYSICS_DT <= now + 1e-12:
             stepped = True
             self.t += self.PHYSICS_DT

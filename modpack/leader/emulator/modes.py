@@ -10,8 +10,8 @@
 
 The PID follows the X-series e-manual's controller: with the position error e in pulses,
 KpP = P Gain(84)/128, KiP = I Gain(82)/65536 (per pulse and 1 ms firmware tick),
-KdP = D Gain(80)/16 (per pulse per tick). The gains are read from the control table through
-the servo's register getter. The velocity terms (D, back-EMF) are handed to the physics as
+KdP = D Gain(80)/16 (per pulse per tick). The gains are read from the control table, which
+holds the factory's values from power-up (servo.FACTORY_BY_MODEL) until a client writes others. The velocity terms (D, back-EMF) are handed to the physics as
 joint damping so that the light wrist stays stable at the emulator's step; when a limit
 clips the output, the whole current is applied as it is (no damping part).
 
@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from modpack.leader import dxl
+from modpack.leader.emulator.servo import GOAL_PWM, POSITION_D_GAIN, POSITION_I_GAIN, POSITION_P_GAIN, PWM_LIMIT
 
 if TYPE_CHECKING:  # pragma: no cover
     from modpack.leader.emulator.bus import EmulatedArm
@@ -37,25 +38,19 @@ PWM_DRIVEN = (POSITION, EXTENDED_POSITION, PWM)
 POSITION_MODES = (POSITION, EXTENDED_POSITION, CURRENT_POSITION)
 DRIVEN = POSITION_MODES + (PWM,)  # the modes this module drives (the others: Goal Current as it is)
 
-# Control-table registers (address, size) of the X series that dxl does not name yet.
-PWM_LIMIT = (36, 2)
-POSITION_D_GAIN = (80, 2)
-POSITION_I_GAIN = (82, 2)
-POSITION_P_GAIN = (84, 2)
-GOAL_PWM = (100, 2)
 PWM_FULL = 885  # PWM register value of 100 % duty
 FIRMWARE_TICK = 0.001  # s, the servo's control period the I and D gains are scaled to
 
-#: Factory Position P/I/D Gain and no-load speed (rev/min at the rated voltage), e-manual figures.
-FACTORY = {
-    "XL330-M288-T": ((400, 0, 0), 103.0),
-    "XC330-T288-T": ((400, 0, 0), 114.0),
-    "XL430-W250-T": ((640, 0, 4000), 57.0),
-    "XM430-W210-T": ((800, 0, 0), 77.0),
-    "XM430-W350-T": ((800, 0, 0), 46.0),
-    "XM540-W270-T": ((800, 0, 0), 39.0),
+#: No-load speed (rev/min at the rated voltage), the e-manual's specification tables.
+NO_LOAD_RPM = {
+    "XL330-M288-T": 103.0,
+    "XC330-T288-T": 114.0,
+    "XL430-W250-T": 57.0,
+    "XM430-W210-T": 77.0,
+    "XM430-W350-T": 46.0,
+    "XM540-W270-T": 39.0,
 }
-DEFAULT_FACTORY = ((800, 0, 0), 60.0)
+DEFAULT_NO_LOAD_RPM = 60.0
 
 
 class ServoModes:
@@ -70,11 +65,9 @@ class ServoModes:
         self.stall_ma = np.zeros(n)
         self.noload = np.zeros(n)  # rad/s
         for i, servo in enumerate(arm.joint_servos):
-            gains, rpm = FACTORY.get(servo.servo.name, DEFAULT_FACTORY)
             stall = servo.servo.stall_at(servo.servo.rated_voltage)
             self.stall_ma[i] = stall.current * 1000.0
-            self.noload[i] = rpm * 2 * math.pi / 60.0
-            _power_up(servo, gains)
+            self.noload[i] = NO_LOAD_RPM.get(servo.servo.name, DEFAULT_NO_LOAD_RPM) * 2 * math.pi / 60.0
 
     def drive(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Joint torques (N m) and motor damping (N m s/rad) for the next physics step."""
@@ -153,14 +146,3 @@ class ServoModes:
         self.integral[i] += error * dt / FIRMWARE_TICK
         return scale * out, scale * d_per_speed + emf
 
-
-def _power_up(servo: "EmulatedServo", gains: tuple[int, int, int]) -> None:
-    """The factory's RAM values of the registers the modes use, where the table has none yet
-    (the control table leaves them 0 at power-up): Position P/I/D Gain and PWM Limit."""
-    p, i, d = gains
-    if not (servo._get(POSITION_P_GAIN) or servo._get(POSITION_I_GAIN) or servo._get(POSITION_D_GAIN)):
-        servo._set(POSITION_P_GAIN, p)
-        servo._set(POSITION_I_GAIN, i)
-        servo._set(POSITION_D_GAIN, d)
-    if not servo._get(PWM_LIMIT):
-        servo._set(PWM_LIMIT, PWM_FULL)

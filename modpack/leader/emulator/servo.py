@@ -1,7 +1,8 @@
 """One emulated X-series servo: its control table, the rules a real one applies to reads and
 writes, its hardware alerts and bus watchdog.
 
-The table is a bytearray addressed as on the real servo; `read`/`write` return a Protocol 2.0
+The table is a bytearray addressed as on the real servo, holding the model's factory values
+from power-up (FACTORY_COMMON, FACTORY_BY_MODEL); `read`/`write` return a Protocol 2.0
 error number (0 when fine). EEPROM (addresses < 64) is writable only with torque off;
 read-only registers and addresses of no register refuse writes with an access error, a write
 of part of a register with a data length error; Goal Current beyond Current Limit is refused
@@ -44,6 +45,33 @@ REGISTERS = {
     132: (4, False), 136: (4, False), 140: (4, False), 144: (2, False), 146: (1, False),
 }
 REGISTERED_INSTRUCTION = (69, 1)
+# Registers of the X series that dxl does not name (the driver never touches them)
+SECONDARY_ID, PROTOCOL_TYPE, MOVING_THRESHOLD = (12, 1), (13, 1), (24, 4)
+TEMPERATURE_LIMIT, MAX_VOLTAGE_LIMIT, MIN_VOLTAGE_LIMIT, PWM_LIMIT = (31, 1), (32, 2), (34, 2), (36, 2)
+VELOCITY_LIMIT, MAX_POSITION_LIMIT, MIN_POSITION_LIMIT, SHUTDOWN = (44, 4), (48, 4), (52, 4), (63, 1)
+VELOCITY_I_GAIN, VELOCITY_P_GAIN = (76, 2), (78, 2)
+POSITION_D_GAIN, POSITION_I_GAIN, POSITION_P_GAIN = (80, 2), (82, 2), (84, 2)
+GOAL_PWM = (100, 2)
+
+# What a servo holds when it leaves the factory (and after a Factory Reset): the "Default" /
+# "Initial Value" column of each model's control table in the X-series e-manual (XL330-M288,
+# XC330-T288, XL430-W250, XM430-W210, XM430-W350, XM540-W270 pages). Registers the table leaves
+# at 0 (Drive Mode, Homing Offset, Torque Enable, LED, Feedforward Gains, Bus Watchdog, Profile,
+# the goals) are not listed. Current Limit(38) is the catalog's max_current_register.
+FACTORY_COMMON = {
+    dxl.ID: 1, dxl.BAUD_RATE: 1, dxl.RETURN_DELAY: 250, dxl.OPERATING_MODE: 3, SECONDARY_ID: 255,
+    PROTOCOL_TYPE: 2, MOVING_THRESHOLD: 10, PWM_LIMIT: 885, MAX_POSITION_LIMIT: 4095, dxl.STATUS_RETURN_LEVEL: 2,
+}
+_BY_MODEL = (TEMPERATURE_LIMIT, MAX_VOLTAGE_LIMIT, MIN_VOLTAGE_LIMIT, VELOCITY_LIMIT, SHUTDOWN,
+             VELOCITY_I_GAIN, VELOCITY_P_GAIN, POSITION_D_GAIN, POSITION_I_GAIN, POSITION_P_GAIN)
+FACTORY_BY_MODEL = {name: dict(zip(_BY_MODEL, values)) for name, values in {
+    "XL330-M288-T": (70, 70, 35, 445, 53, 1600, 180, 0, 0, 400),
+    "XC330-T288-T": (70, 140, 55, 320, 52, 1200, 40, 0, 0, 900),
+    "XL430-W250-T": (72, 140, 60, 415, 52, 1000, 100, 4000, 0, 640),
+    "XM430-W210-T": (80, 160, 95, 330, 52, 1920, 100, 0, 0, 800),
+    "XM430-W350-T": (80, 160, 95, 200, 52, 1920, 100, 0, 0, 800),
+    "XM540-W270-T": (80, 160, 95, 128, 52, 1920, 100, 0, 0, 800),
+}.items()}
 # Goal PWM, Current, Velocity, Position: read-only while the bus watchdog is tripped, a write
 # answered with a range error (X-series e-manual, Bus Watchdog(98))
 _GOALS = (100, 102, 104, 116)
@@ -83,18 +111,27 @@ class EmulatedServo:
         self.has_current = bool(servo.current_control)
         self._set(dxl.MODEL_NUMBER, servo.model_number)
         self._set(dxl.FIRMWARE_VERSION, firmware)
-        self._set(dxl.ID, dxl_id)
-        self._set(dxl.BAUD_RATE, 1)
-        self._set(dxl.RETURN_DELAY, 250)  # factory default: 2 us steps, 500 us before each status packet (not timed here)
-        self._set(dxl.OPERATING_MODE, 3)  # factory default: position control
-        self._set(dxl.STATUS_RETURN_LEVEL, 2)
-        if self.has_current:
-            self._set(dxl.CURRENT_LIMIT, servo.max_current_register)
+        self.factory_defaults()
+        self._set(dxl.ID, dxl_id)  # as the arm was assembled (the factory ships id 1)
         self._set(dxl.PRESENT_INPUT_VOLTAGE, int(round(servo.rated_voltage * 10)))
         self._set(dxl.PRESENT_TEMPERATURE, 30)
         self.watchdog_last = None  # monotonic time of the last instruction addressed to us
         self.watchdog_tripped = False
         self.registered = None  # (addr, data) a Reg Write left for the next Action
+
+    def factory_defaults(self, keep=()) -> None:
+        """Every register the control table stores (EEPROM and RAM, not the read-only ones) as
+        the factory sets it, but those in `keep` ((address, size) registers)."""
+        kept = {reg: self._get(reg) for reg in keep}
+        for addr, (size, writable) in REGISTERS.items():
+            if writable:
+                self.table[addr:addr + size] = bytes(size)
+        for reg, value in {**FACTORY_COMMON, **FACTORY_BY_MODEL.get(self.servo.name, {})}.items():
+            self._set(reg, value)
+        if self.has_current:
+            self._set(dxl.CURRENT_LIMIT, self.servo.max_current_register)
+        for reg, value in kept.items():
+            self._set(reg, value)
 
     # -- raw access
     def _get(self, reg: tuple[int, int], signed: bool = False) -> int:
