@@ -9,13 +9,15 @@
   of Access Error, a status packet (0x55) from the client got an Instruction Error;
 - Goal Current beyond Current Limit;
 - the control table started with zeros where a servo holds its factory values (Position P
-  Gain, Velocity PI Gains, PWM Limit, the voltage and temperature limits, ...).
+  Gain, Velocity PI Gains, PWM Limit, the voltage and temperature limits, ...);
+- Status Return Level(68) was stored but not obeyed; Factory Reset (0x06) and Clear (0x10)
+  were answered with an Instruction Error.
 
 The instruction and status packets are the byte-exact examples of the DYNAMIXEL Protocol 2.0
 page of the ROBOTIS e-manual, https://emanual.robotis.com/docs/en/dxl/protocol2/ (page source:
 docs/en/dxl/protocol2.md of ROBOTIS-GIT/emanual; the Fast Bulk Read section is in its fork
 Jonathon-RINC/RINC-eManual at 40a1ffe5503f24766caadf08968cea4f90c6a120, as cited by
-tests/test_dxl_emanual_packets.py): "Reg Write", "Action", "Bulk
+tests/test_dxl_emanual_packets.py): "Reg Write", "Action", "Factory Reset", "Clear", "Bulk
 Read", "Bulk Write" and "Fast Bulk Read (0x9A)", each with the servos set up as its conditions
 say. The factory values are the "Default Value" columns of the models' control tables
 (docs/en/dxl/x/<model>.md of the same repository). The error numbers
@@ -25,6 +27,8 @@ Range Error 0x04, Data Length Error 0x05, Data Limit Error 0x06, Access Error 0x
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from dynamixel_sdk import COMM_SUCCESS, GroupBulkRead, GroupBulkWrite, PacketHandler, PortHandler
 
@@ -33,7 +37,7 @@ from modpack.leader.catalog import load_catalog
 from modpack.leader.dxl import load_motors
 from modpack.leader.emulator import protocol as p
 from modpack.leader.emulator.bus import EmulatedArm
-from modpack.leader.emulator.servo import EmulatedServo
+from modpack.leader.emulator.servo import REGISTERED_INSTRUCTION, EmulatedServo
 from modpack.paths import leader_arms_dir
 
 ARX = leader_arms_dir() / "arx5_6dof"
@@ -70,6 +74,13 @@ FAST_BULK_READ_STATUS = _hex("FF FF FD 00 FE 14 00 55"
                              "| 00 03 A6 00 00 00 67 A4"  # ID 3 block
                              "| 00 07 A5 01 24 74"        # ID 7 block
                              "| 00 04 1F D9 C1")          # ID 4 block (its CRC is the packet's)
+# Factory Reset: ID1 (XM430-W210), option 0x01 (reset all except ID).
+FACTORY_RESET_INSTRUCTION = _hex("FF FF FD 00 01 04 00 06 01 A1 E6")
+FACTORY_RESET_STATUS = OK_STATUS_ID1
+# Clear: ID1 (XM430-W210), reset the multi-turn revolution information (P1 0x01 and the fixed
+# bytes 44 58 4C 22).
+CLEAR_INSTRUCTION = _hex("FF FF FD 00 01 08 00 10 01 44 58 4C 22 B1 DC")
+CLEAR_STATUS = OK_STATUS_ID1
 # The issue's own packet: Bulk Read of Present Position (132, 4 bytes) from ID1 and ID2.
 ISSUE_BULK_READ = _hex("ff ff fd 00 fe 0d 00 92 01 84 00 04 00 02 84 00 04 00 fc 5a")
 
@@ -82,9 +93,10 @@ def _crc_ok(packet: bytes) -> bool:
 
 @pytest.mark.parametrize("packet", [REG_WRITE_INSTRUCTION, OK_STATUS_ID1, ACTION_INSTRUCTION, BULK_READ_INSTRUCTION,
                                     BULK_READ_STATUS[:13], BULK_READ_STATUS[13:], BULK_WRITE_INSTRUCTION,
-                                    FAST_BULK_READ_STATUS, ISSUE_BULK_READ],
+                                    FAST_BULK_READ_STATUS, ISSUE_BULK_READ, FACTORY_RESET_INSTRUCTION,
+                                    CLEAR_INSTRUCTION],
                          ids=["reg write", "status", "action", "bulk read", "bulk read status 1", "bulk read status 2",
-                              "bulk write", "fast bulk read status", "issue bulk read"])
+                              "bulk write", "fast bulk read status", "issue bulk read", "factory reset", "clear"])
 def test_crc16_of_the_emanual_packets(packet):
     assert _crc_ok(packet)
 
@@ -245,6 +257,166 @@ def test_the_driver_leaves_the_factory_gains_and_pwm_limit(sdk_port):
         want = EMANUAL_DEFAULTS[row.servo]
         got = tuple(ph.readTxRx(port, row.bus_id, a, n)[0] for a, n in gains)
         assert tuple(int.from_bytes(bytes(g), "little") for g in got) == (want[3],) + want[7:], row.servo
+
+
+# ---------------------------------------------------------------------------- Status Return Level
+
+def _srl_arm(level: int) -> tuple[EmulatedArm, EmulatedServo]:
+    arm = EmulatedArm(load_motors(ARX))
+    servo = _servos(arm, "XM430-W210-T", 52, [1])[1]
+    assert servo.write(dxl.STATUS_RETURN_LEVEL[0], bytes([level])) == 0
+    return arm, servo
+
+
+@pytest.mark.parametrize("level", [0, 1, 2])
+def test_status_return_level_decides_what_is_answered(level):
+    """X-series e-manual, Status Return Level(68): 0 answers PING only, 1 PING and READ, 2
+    every instruction. Before: every instruction was answered at every level."""
+    arm, servo = _srl_arm(level)
+    read = p.build_packet(1, p.READ, _hex("84 00 04 00"))
+    reads = {
+        "read": read,
+        "sync read": p.build_packet(p.BROADCAST_ID, p.SYNC_READ, _hex("84 00 04 00 01")),
+        "fast sync read": p.build_packet(p.BROADCAST_ID, p.FAST_SYNC_READ, _hex("84 00 04 00 01")),
+        "bulk read": p.build_packet(p.BROADCAST_ID, p.BULK_READ, _hex("01 84 00 04 00")),
+        "fast bulk read": p.build_packet(p.BROADCAST_ID, p.FAST_BULK_READ, _hex("01 84 00 04 00")),
+    }
+    led_on = p.build_packet(1, p.WRITE, _hex("41 00 01"))
+    others = {
+        "write": p.build_packet(1, p.WRITE, _hex("41 00 00")),  # LED off (it is off)
+        "reg write": p.build_packet(1, p.REG_WRITE, _hex("41 00 00")),
+        "action": p.build_packet(1, p.ACTION, b""),
+        "write error": p.build_packet(1, p.WRITE, _hex("74 00 00 02")),  # Data Length Error, unsaid below 2
+        "bad crc": led_on[:-1] + bytes([led_on[-1] ^ 0xFF]),  # (a READ with a bad CRC is answered at level 1)
+        "unknown instruction": p.build_packet(1, 0x7F, b""),
+        "reboot": p.build_packet(1, p.REBOOT, b""),
+    }
+    assert arm.handle(PING_1, 0.0) == _ping_status(servo)  # every level
+    for name, packet in reads.items():
+        assert bool(arm.handle(packet, 0.0)) == (level >= 1), name
+    for name, packet in others.items():
+        assert bool(arm.handle(packet, 0.0)) == (level == 2), name
+    # unanswered is not ignored: the write, the Reg Write and its Action were carried out
+    assert servo.table[dxl.LED[0]] == 0 and servo.table[REGISTERED_INSTRUCTION[0]] == 0
+    answer = arm.handle(p.build_packet(1, p.WRITE, _hex("41 00 01")), 0.0)
+    assert answer == (p.status_packet(1, 0) if level == 2 else b"")
+    assert servo.table[dxl.LED[0]] == 1
+
+
+def test_status_return_level_cuts_a_fast_sync_read_short():
+    """A servo that does not answer reads (level 0) leaves no block: the packet stops there, as
+    with a silent servo."""
+    arm = EmulatedArm(load_motors(ARX))
+    servos = _servos(arm, "XC330-T288-T", 52, [1, 2, 3])
+    assert servos[2].write(dxl.STATUS_RETURN_LEVEL[0], b"\x00") == 0
+    reply = arm.handle(p.build_packet(p.BROADCAST_ID, p.FAST_SYNC_READ, _hex("84 00 04 00 01 02 03")), 0.0)
+    assert reply[:8] == dxl.fast_status_head(3 * 8) and len(reply) == 8 + 8  # servo 1's block only
+
+
+# ---------------------------------------------------------------------------- Factory Reset, Clear
+
+def _configured(arm: EmulatedArm, servo: EmulatedServo, new_id: int) -> None:
+    """Set as a leader arm's driver leaves it, and renumbered over the wire: none of it the
+    factory's."""
+    for reg, value in ((dxl.BAUD_RATE, 6), (dxl.RETURN_DELAY, 0), (dxl.OPERATING_MODE, 0), (dxl.CURRENT_LIMIT, 350),
+                       (dxl.HOMING_OFFSET, 100)):
+        assert servo.write(reg[0], value.to_bytes(reg[1], "little")) == 0, reg
+    old_id = servo.id
+    assert arm.handle(p.build_packet(old_id, p.WRITE, bytes([dxl.ID[0], 0, new_id])), 0.0) == p.status_packet(old_id, 0)
+    assert arm.handle(p.build_packet(new_id, p.PING, b""), 0.0) == _ping_status(servo)  # answers at its new id
+    assert arm.handle(p.build_packet(old_id, p.PING, b""), 0.0) == b""
+
+
+def test_factory_reset_answers_the_emanual_example_and_keeps_the_id(arm):
+    """The e-manual's example, option 0x01 (reset all except ID) to ID1: its status packet,
+    then the table as shipped but the ID."""
+    servo = _servos(arm, "XM430-W210-T", 52, [7])[7]
+    _configured(arm, servo, 1)
+    assert arm.handle(FACTORY_RESET_INSTRUCTION, 0.0) == FACTORY_RESET_STATUS
+    fresh = EmulatedServo(1, load_catalog()["XM430-W210-T"], firmware=52)
+    assert bytes(servo.table[:120]) == bytes(fresh.table[:120])  # Baud Rate 1, Return Delay 250, mode 3, ...
+
+
+@pytest.mark.parametrize("option, kept_id, kept_baud", [(0xFF, False, False), (0x01, True, False), (0x02, True, True)],
+                         ids=["0xFF all", "0x01 all but ID", "0x02 all but ID and baud"])
+def test_factory_reset_options_keep_what_the_emanual_says(arm, option, kept_id, kept_baud):
+    servo = _servos(arm, "XM430-W210-T", 52, [3])[3]
+    _configured(arm, servo, 5)
+    # the servo answers first, from the id it has, then resets
+    assert arm.handle(p.build_packet(5, p.FACTORY_RESET, bytes([option])), 0.0) == p.status_packet(5, 0)
+    assert servo.table[dxl.ID[0]] == (5 if kept_id else 1)
+    assert servo.table[dxl.BAUD_RATE[0]] == (6 if kept_baud else 1)
+    assert (servo.table[dxl.RETURN_DELAY[0]], servo.table[dxl.OPERATING_MODE[0]]) == (250, 3)
+    assert servo._get(dxl.CURRENT_LIMIT) == 1193 and servo._get(dxl.HOMING_OFFSET) == 0
+    now_id = 5 if kept_id else 1
+    assert arm.handle(p.build_packet(now_id, p.PING, b""), 0.0) == _ping_status(servo)
+    if not kept_id:
+        assert arm.handle(p.build_packet(5, p.PING, b""), 0.0) == b""
+
+
+def test_factory_reset_to_the_broadcast_id():
+    """0xFF to the broadcast id is not carried out (X-series firmware 42 and later); 0x02 is,
+    with no status packet."""
+    arm = EmulatedArm(load_motors(ARX))
+    servos = _servos(arm, "XM430-W210-T", 52, [1, 2])
+    for servo in servos.values():
+        assert servo.write(dxl.RETURN_DELAY[0], b"\x00") == 0
+    assert arm.handle(p.build_packet(p.BROADCAST_ID, p.FACTORY_RESET, b"\xff"), 0.0) == b""
+    assert [servo.table[dxl.RETURN_DELAY[0]] for servo in servos.values()] == [0, 0]
+    assert arm.handle(p.build_packet(p.BROADCAST_ID, p.FACTORY_RESET, b"\x02"), 0.0) == b""
+    assert [servo.table[dxl.RETURN_DELAY[0]] for servo in servos.values()] == [250, 250]
+    assert [servo.id for servo in servos.values()] == [1, 2]
+
+
+def test_factory_reset_refuses_an_option_the_emanual_does_not_list(arm):
+    servo = _servos(arm, "XM430-W210-T", 52, [1])[1]
+    assert servo.write(dxl.RETURN_DELAY[0], b"\x00") == 0
+    for params in (b"\x03", b"", b"\x01\x01"):
+        assert arm.handle(p.build_packet(1, p.FACTORY_RESET, params), 0.0) == p.status_packet(1, p.ERR_RESULT_FAIL)
+    assert servo.table[dxl.RETURN_DELAY[0]] == 0
+
+
+def test_a_factory_reset_that_clashes_ids_garbles_their_answers():
+    """0xFF makes servo 4 an ID 1 beside the real ID 1: both hear that id and carry out what is
+    sent to it, and their status packets collide (the client reads one that fails its CRC)."""
+    arm = EmulatedArm(load_motors(ARX))
+    servos = _servos(arm, "XM430-W210-T", 52, [1, 4])
+    assert arm.handle(p.build_packet(4, p.FACTORY_RESET, b"\xff"), 0.0) == p.status_packet(4, 0)
+    reply = arm.handle(PING_1, 0.0)
+    assert len(reply) == 14 and not _crc_ok(reply)
+    arm.handle(p.build_packet(1, p.WRITE, _hex("41 00 01")), 0.0)  # LED on, to "ID 1"
+    assert servos[1].table[dxl.LED[0]] == servos[4].table[dxl.LED[0]] == 1
+    assert arm.handle(p.build_packet(4, p.PING, b""), 0.0) == b""  # nobody is ID 4 any more
+
+
+def test_clear_answers_the_emanual_example_and_drops_the_turn_count():
+    """Clear, P1 0x01 and 44 58 4C 22: Present Position back within one turn (0-4095).
+    The arm's joint 1 reports two turns and a bit (the servo's count after power-up)."""
+    from modpack.leader.emulator.bus import Mounting
+
+    motors = load_motors(ARX)
+    n = motors.dof
+    arm = EmulatedArm(motors, q0=[0.5, 0, 0, -1.5708, 0, 0], mounting=Mounting([1] * n, [0.0] * n, [2] + [0] * (n - 1)))
+    servo = arm.servos[1]
+    before = dxl.signed(servo._get(dxl.PRESENT_POSITION), 4)
+    assert before == 2 * 4096 + round(0.5 / dxl.POSITION_UNIT)
+    assert arm.handle(CLEAR_INSTRUCTION, 0.0) == CLEAR_STATUS
+    after = dxl.signed(servo._get(dxl.PRESENT_POSITION), 4)
+    assert after == before - 2 * 4096
+    arm.advance(0.1)  # and it stays so as the physics runs
+    assert 0 <= dxl.signed(servo._get(dxl.PRESENT_POSITION), 4) < 4096
+
+
+def test_clear_is_refused_while_moving_with_other_parameters_or_old_firmware(arm):
+    servo = _servos(arm, "XM430-W210-T", 52, [1])[1]
+    servo.set_present(3 * 2 * math.pi, 0.5, 0.0)  # three turns, turning at 0.5 rad/s (above Moving Threshold 10)
+    assert arm.handle(CLEAR_INSTRUCTION, 0.0) == p.status_packet(1, p.ERR_RESULT_FAIL)
+    servo.set_present(3 * 2 * math.pi, 0.0, 0.0)
+    for params in (_hex("02 44 58 4C 22"), _hex("01 44 58 4C 23"), _hex("01")):
+        assert arm.handle(p.build_packet(1, p.CLEAR, params), 0.0) == p.status_packet(1, p.ERR_RESULT_FAIL)
+    old = _servos(arm, "XM430-W210-T", 38, [1])[1]  # firmware 38: Clear came with 42
+    assert arm.handle(CLEAR_INSTRUCTION, 0.0) == p.status_packet(1, p.ERR_INSTRUCTION)
+    assert old.id == 1
 
 
 # ---------------------------------------------------------------------------- framing, with times

@@ -22,7 +22,13 @@ from modpack.leader.dxl import LeaderMotors
 from modpack.leader.emulator import protocol as p
 from modpack.leader.emulator.modes import ServoModes
 from modpack.leader.emulator.physics import ArmBody
-from modpack.leader.emulator.servo import EmulatedServo
+from modpack.leader.emulator.servo import MOVING_THRESHOLD, EmulatedServo
+
+READS = (p.READ, p.SYNC_READ, p.FAST_SYNC_READ, p.BULK_READ, p.FAST_BULK_READ)  # answered at Status Return Level 1
+CHANGE_IDS = (p.WRITE, p.ACTION, p.SYNC_WRITE, p.BULK_WRITE, p.FACTORY_RESET)  # may write ID(7)
+FACTORY_RESET_KEEPS = {0xFF: (), 0x01: (dxl.ID,), 0x02: (dxl.ID, dxl.BAUD_RATE)}  # P1 -> registers kept
+CLEAR_MULTI_TURN = bytes([0x01, 0x44, 0x58, 0x4C, 0x22])
+PULSES_PER_TURN = 4096
 
 
 @dataclass
@@ -101,6 +107,10 @@ class EmulatedArm:
         self._next_target = start_time
         # refused_writes: Sync/Bulk Write data a servo refused (no status packet tells the client)
         self.counters = {"packets": 0, "crc_rejected": 0, "dropped": 0, "corrupted": 0, "refused_writes": 0}
+        # servos whose ID a write or a Factory Reset made one that another servo already has:
+        # id -> the ones not in `servos` (they hear that id too; their answers collide)
+        self._doubles: dict[int, list[EmulatedServo]] = {}
+        self._answering = p.PING  # the instruction being answered (Status Return Level decides who answers it)
         self.modes = ServoModes(self)  # the servos' drives per Operating Mode (position PID, PWM)
         self._publish_present()
 
@@ -200,13 +210,51 @@ class EmulatedArm:
             out += self._answer(packet, now)
         return bytes(out)
 
-    def _reply(self, servo: EmulatedServo, error: int, params: bytes = b"") -> bytes:
+    def _at(self, dxl_id: int) -> list[EmulatedServo]:
+        """The servos that take `dxl_id` as theirs (more than one after an ID clash)."""
+        s = self.servos.get(dxl_id)
+        return ([s] if s is not None else []) + self._doubles.get(dxl_id, [])
+
+    def _every(self) -> list[EmulatedServo]:
+        return list(self.servos.values()) + [s for extra in self._doubles.values() for s in extra]
+
+    def _rekey(self) -> None:
+        """After a write of ID(7) or a Factory Reset: each servo answers at the id its table holds."""
+        if not self._doubles and all(k == s.id for k, s in self.servos.items()):
+            return
+        every, self.servos, self._doubles = self._every(), {}, {}
+        for servo in every:
+            if servo.id in self.servos:
+                self._doubles.setdefault(servo.id, []).append(servo)
+            else:
+                self.servos[servo.id] = servo
+
+    def _speaks(self, servo: EmulatedServo) -> bool:
+        """Whether the servo sends a status packet for the instruction being answered: never
+        when silent; else as its Status Return Level(68) says (X-series e-manual, "Status
+        Return Level(68)": 0 answers PING only, 1 PING and READ, 2 every instruction; the read
+        instructions are taken to be Read and its Sync, Bulk and Fast forms)."""
         if servo.faults.silent:
+            return False
+        level = servo.table[dxl.STATUS_RETURN_LEVEL[0]]
+        return level >= 2 or self._answering == p.PING or (level == 1 and self._answering in READS)
+
+    def _reply(self, servo: EmulatedServo, error: int, params: bytes = b"", as_id: Optional[int] = None) -> bytes:
+        """The servo's status packet, from `as_id` (default: its id; a write of ID(7) is
+        answered from the id it was sent to, which the e-manual leaves unsaid: a client that
+        matches answers to ids, as the SDK does, then sees its write succeed)."""
+        if not self._speaks(servo):
             return b""
+        dxl_id = servo.id if as_id is None else as_id
+        collided = dxl_id in self._doubles
+        if collided and servo is not self.servos[dxl_id]:
+            return b""  # the clash is answered once, below
         corrupt = self._packet_fault()
         if corrupt is None:
             return b""
-        return p.status_packet(servo.id, servo.error_byte(error), params, corrupt=corrupt)
+        # servos sharing an id answer at once: their packets collide on the wire and what the
+        # client reads fails its CRC
+        return p.status_packet(dxl_id, servo.error_byte(error), params, corrupt=corrupt or collided)
 
     def _packet_fault(self) -> Optional[bool]:
         """The injected fault for the next status packet: None drops it, True corrupts its CRC."""
@@ -239,7 +287,7 @@ class EmulatedArm:
         blocks = []
         for dxl_id, addr, length in entries:
             s = self.servos.get(dxl_id)
-            if s is None or s.faults.silent:
+            if s is None or not self._speaks(s) or dxl_id in self._doubles:
                 break
             err, data = s.read(addr, length)
             blocks.append((s.id, s.error_byte(err), data if len(data) == length else bytes(length)))
@@ -264,11 +312,9 @@ class EmulatedArm:
         entries = self._bulk_entries(prm)
         out = b""
         for dxl_id, addr, length in entries or []:
-            s = self.servos.get(dxl_id)
-            if s is None:
-                continue
-            err, data = s.read(addr, length)
-            out += self._reply(s, err, data)
+            for s in self._at(dxl_id):
+                err, data = s.read(addr, length)
+                out += self._reply(s, err, data)
         return out
 
     def _fast_bulk_read(self, prm: bytes) -> bytes:
@@ -289,19 +335,19 @@ class EmulatedArm:
             if len(data) < length:
                 break  # a truncated entry is not applied
             k += 5 + length
-            s = self.servos.get(dxl_id)
-            if s is not None and not s.faults.silent and s.write(addr, data):
-                self.counters["refused_writes"] += 1
+            for s in self._at(dxl_id):
+                if not s.faults.silent and s.write(addr, data):
+                    self.counters["refused_writes"] += 1
         return b""
 
     def _answer(self, pk: p.Instruction, now: float) -> bytes:
-        targets = list(self.servos.values()) if pk.dxl_id == p.BROADCAST_ID else (
-            [self.servos[pk.dxl_id]] if pk.dxl_id in self.servos else [])
+        targets = self._every() if pk.dxl_id == p.BROADCAST_ID else self._at(pk.dxl_id)
+        self._answering = pk.instruction
         if not pk.crc_ok:
             self.counters["crc_rejected"] += 1
             # a real servo answers a bad CRC with a CRC error (unicast only)
             return b"".join(self._reply(s, p.ERR_CRC) for s in targets) if pk.dxl_id != p.BROADCAST_ID else b""
-        ins, prm = pk.instruction, pk.params
+        ins = pk.instruction
         if ins == p.STATUS:
             return b""  # a status packet is no instruction: servos ignore it (another device's answer)
         for s in targets:
@@ -309,9 +355,16 @@ class EmulatedArm:
                 s.heard(now)
         if ins in (p.SYNC_READ, p.SYNC_WRITE, p.BULK_READ, p.BULK_WRITE) or (
                 ins in (p.FAST_SYNC_READ, p.FAST_BULK_READ) and self.fast_sync_read):
-            for s in self.servos.values():
+            for s in self._every():
                 if not s.faults.silent:
                     s.heard(now)
+        out = self._execute(pk, targets)
+        if ins in CHANGE_IDS:
+            self._rekey()
+        return out
+
+    def _execute(self, pk: p.Instruction, targets: list[EmulatedServo]) -> bytes:
+        ins, prm = pk.instruction, pk.params
         if ins == p.PING:
             out = b""
             for s in targets:
@@ -331,14 +384,14 @@ class EmulatedArm:
             for s in targets:
                 err = (s.write if ins == p.WRITE else s.reg_write)(addr, prm[2:])
                 if pk.dxl_id != p.BROADCAST_ID:
-                    out += self._reply(s, err)
+                    out += self._reply(s, err, as_id=pk.dxl_id)
             return out
         if ins == p.ACTION and targets:
             out = b""
             for s in targets:
                 err = s.action()
                 if pk.dxl_id != p.BROADCAST_ID:
-                    out += self._reply(s, err)
+                    out += self._reply(s, err, as_id=pk.dxl_id)
             return out
         if ins == p.BULK_READ:
             return self._bulk_read(prm)
@@ -359,11 +412,9 @@ class EmulatedArm:
             addr, length = prm[0] | prm[1] << 8, prm[2] | prm[3] << 8
             out = b""
             for dxl_id in prm[4:]:
-                s = self.servos.get(dxl_id)
-                if s is None:
-                    continue
-                err, data = s.read(addr, length)
-                out += self._reply(s, err, data)
+                for s in self._at(dxl_id):
+                    err, data = s.read(addr, length)
+                    out += self._reply(s, err, data)
             return out
         if ins == p.FAST_SYNC_READ and self.fast_sync_read:
             return self._fast_sync_read(prm)
@@ -374,13 +425,67 @@ class EmulatedArm:
             body = prm[4:]
             step = 1 + length
             for k in range(0, len(body) - step + 1, step):
-                s = self.servos.get(body[k])
-                if s is not None and not s.faults.silent and s.write(addr, body[k + 1:k + step]):
-                    self.counters["refused_writes"] += 1
+                for s in self._at(body[k]):
+                    if not s.faults.silent and s.write(addr, body[k + 1:k + step]):
+                        self.counters["refused_writes"] += 1
             return b""
+        if ins == p.FACTORY_RESET and targets:
+            return self._factory_reset(pk, targets)
+        if ins == p.CLEAR and targets:
+            return self._clear(pk, targets)
         if targets and pk.dxl_id != p.BROADCAST_ID:
             return self._reply(targets[0], p.ERR_INSTRUCTION)
         return b""
+
+    def _factory_reset(self, pk: p.Instruction, targets: list[EmulatedServo]) -> bytes:
+        """Factory Reset (0x06), Protocol 2.0 e-manual: the control table back to the factory's
+        values, all of it (P1 0xFF), all but ID (0x01), or all but ID and Baud Rate (0x02); to
+        the broadcast id with 0xFF it is not carried out (X-series firmware 42 and later). The
+        servo answers first (from the id it had), then resets. A parameter the e-manual does not
+        list is refused with Result Fail (the e-manual names no error for it). Baud Rate(8) is
+        reset in the table only: the pty carries any baud rate, so the servo still hears the
+        client at its old one."""
+        broadcast = pk.dxl_id == p.BROADCAST_ID
+        option = pk.params[0] if len(pk.params) == 1 else None
+        keep = FACTORY_RESET_KEEPS.get(option)
+        out = b""
+        for s in targets:
+            if broadcast and option == 0xFF and s.table[dxl.FIRMWARE_VERSION[0]] >= 42:
+                continue
+            if not broadcast:
+                out += self._reply(s, 0 if keep is not None else p.ERR_RESULT_FAIL)
+            if keep is not None:
+                s.factory_reset(keep)
+        return out
+
+    def _clear(self, pk: p.Instruction, targets: list[EmulatedServo]) -> bytes:
+        """Clear (0x10), Protocol 2.0 e-manual (X series, firmware 42 and later): P1 0x01 with
+        the fixed bytes 44 58 4C 22 brings Present Position back within one turn (0-4095), the
+        multi-turn count dropped; refused with Result Fail while the servo moves (Present
+        Velocity above Moving Threshold(24)). Other parameters (0x02-0xFF are reserved) get
+        Result Fail too; firmware before 42 knows no Clear (Instruction Error)."""
+        out = b""
+        for s in targets:
+            if s.table[dxl.FIRMWARE_VERSION[0]] < 42:
+                err = p.ERR_INSTRUCTION
+            elif pk.params != CLEAR_MULTI_TURN:
+                err = p.ERR_RESULT_FAIL
+            elif abs(s._get(dxl.PRESENT_VELOCITY, signed=True)) > s._get(MOVING_THRESHOLD):
+                err = p.ERR_RESULT_FAIL
+            else:
+                err = 0
+                self._clear_turns(s)
+            if pk.dxl_id != p.BROADCAST_ID:
+                out += self._reply(s, err)
+        return out
+
+    def _clear_turns(self, servo: EmulatedServo) -> None:
+        turns = dxl.signed(servo._get(dxl.PRESENT_POSITION), 4) // PULSES_PER_TURN
+        if servo in self.joint_servos:
+            self.mounting.turns[self.joint_servos.index(servo)] -= turns
+        elif servo is self.gripper_servo:
+            self.gripper_q -= 2 * math.pi * turns
+        self._publish_present()
 
     def state(self) -> dict:
         return {"t": self.t, "q": self.body.q.tolist(), "v": self.body.v.tolist(),

@@ -103,7 +103,6 @@ class Faults:
 
 class EmulatedServo:
     def __init__(self, dxl_id: int, servo: Servo, firmware: int = 52):
-        self.id = dxl_id
         self.servo = servo
         self.table = bytearray(TABLE_SIZE)
         self.faults = Faults()
@@ -132,6 +131,11 @@ class EmulatedServo:
             self._set(dxl.CURRENT_LIMIT, self.servo.max_current_register)
         for reg, value in kept.items():
             self._set(reg, value)
+
+    @property
+    def id(self) -> int:
+        """The id the servo answers to: its ID(7) register."""
+        return self.table[dxl.ID[0]]
 
     # -- raw access
     def _get(self, reg: tuple[int, int], signed: bool = False) -> int:
@@ -277,6 +281,15 @@ class EmulatedServo:
         self.registered = None
         self._set(REGISTERED_INSTRUCTION, 0)
         return self.write(addr, data)
+
+    def factory_reset(self, keep=()) -> None:
+        """Factory Reset: the table as shipped but `keep`; torque off, nothing registered, the
+        watchdog cleared (an alert stays: only a reboot clears Hardware Error Status)."""
+        alert = self.table[dxl.HARDWARE_ERROR_STATUS[0]]
+        self.factory_defaults(keep)
+        self.table[dxl.HARDWARE_ERROR_STATUS[0]] = alert
+        self.watchdog_tripped = False
+        self.registered = None
 
     def reboot(self) -> None:
         self._set(dxl.HARDWARE_ERROR_STATUS, 0)
