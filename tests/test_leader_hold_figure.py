@@ -15,3 +15,13 @@ def test_hold_figure_keeps_the_poses_the_passive_joints_cannot_hold():
     assert set(r["actuated_drift_per_joint_deg"]) == {"joint1", "joint2", "joint3", "joint4"}
     assert r["line"].startswith("hold (arx5_6dof, 3 random poses, 1 s each): actuated joints drift max ")
     assert "passive joints sag up to" in r["line"] and "(joint5)" in r["line"]
+
+
+def test_compensated_actuated_joints_hold_where_friction_holds_the_passive_ones():
+    """The hold drives each actuated servo as the driver does (Operating Mode 0, current): the
+    emulated servos power up in position mode (3), and a hold that only turned torque on held
+    Goal Position 0 instead, dragging the arm 176 deg."""
+    from modpack.leader.bench import hold_drift
+
+    for r in hold_drift("arx5_6dof", poses=2, seconds=1.0, seed=0):  # passive joints held by friction
+        assert r.drift_deg[:4].max() < 0.5, r

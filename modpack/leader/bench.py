@@ -21,6 +21,7 @@ from typing import Optional
 
 import numpy as np
 
+from modpack.leader import dxl
 from modpack.leader.dxl import LeaderMotors, load_motors
 from modpack.leader.emulator.bus import EmulatedArm
 from modpack.leader.emulator.physics import DEFAULT_FRICTION, SERVO_FRICTION
@@ -73,8 +74,9 @@ def hold_drift(leader: str = "arx5_6dof", poses: int = 5, seconds: float = 5.0, 
         arm = EmulatedArm(motors, q0=q0, start_time=0.0)
         ctl = _controller(motors, gravity=gravity)
         for row in motors.joints:
-            if row.actuated:
-                arm.servos[row.bus_id].write(64, b"\x01")
+            if row.actuated:  # as the driver: the joint's Operating Mode (0, current), then torque on
+                arm.servos[row.bus_id].write(dxl.OPERATING_MODE[0], bytes([row.operating_mode]))
+                arm.servos[row.bus_id].write(dxl.TORQUE_ENABLE[0], b"\x01")
         t = 0.0
         for _ in range(int(round(seconds * rate_hz))):
             t += dt
@@ -83,7 +85,7 @@ def hold_drift(leader: str = "arx5_6dof", poses: int = 5, seconds: float = 5.0, 
             for i, row in enumerate(motors.joints):
                 if row.actuated:
                     reg = int(round(current[i] / row.current_unit_ma))
-                    arm.servos[row.bus_id].write(102, (reg & 0xFFFF).to_bytes(2, "little"))
+                    arm.servos[row.bus_id].write(dxl.GOAL_CURRENT[0], (reg & 0xFFFF).to_bytes(2, "little"))
         out.append(HoldResult(start=q0, drift_deg=np.degrees(np.abs(arm.body.q - q0))))
     return out
 
