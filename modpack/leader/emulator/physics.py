@@ -42,6 +42,12 @@ SERVO_FRICTION = {
 DEFAULT_FRICTION = (0.1, 0.01, 5.0e-5)
 
 
+def _same(a: Optional[np.ndarray], b) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return np.array_equal(a, b)
+
+
 @dataclass
 class HandSpring:
     """The operator's hand on the tip: a stiff spring-damper to a target pose (world frame)."""
@@ -101,6 +107,7 @@ class ArmBody:
         self._lower_tri = np.tril_indices(n, -1)  # where crba leaves M unfilled (it fills the upper triangle)
         self._diag = np.diag_indices(n)
         self.locked = np.zeros(n, dtype=np.int8)  # -1: held on its lower stop, +1: on its upper, 0: free
+        self._rest: Optional[tuple] = None  # (q, tau, damping, hand target) of a step that changed nothing
 
     @staticmethod
     def _stop_solve(A: np.ndarray, rhs: np.ndarray, v_lo: np.ndarray, v_hi: np.ndarray,
@@ -108,9 +115,14 @@ class ArmBody:
         """Velocities v with A v = rhs + lam, v_lo <= v <= v_hi, and the stop impulses lam
         pushing only out of a stop (lam_i >= 0 on a lower one, <= 0 on an upper one, 0 on a free
         joint): an active set over the locked joints, warm-started from `side` (updated in
-        place). Returns v, the free joints and the inverse of their block of A (the reduced
-        system's, which friction then works on)."""
+        place). Returns v, the free joints (None: all of them) and the inverse of their block of
+        A (the reduced system's, which friction then works on)."""
         n = len(rhs)
+        if not side.any():  # nothing held: the unconstrained step, if it passes no stop (most steps)
+            W = np.linalg.inv(A)
+            v = W @ rhs
+            if (v >= v_lo).all() and (v <= v_hi).all():
+                return v, None, W
         for _ in range(2 * n + 2):
             held = np.flatnonzero(side)
             if not len(held):
@@ -143,12 +155,13 @@ class ArmBody:
         """Joint impulses |lam_i| <= bound_i that stop as many joints as friction can hold:
         an active set over "stuck" joints (v_i = 0 with |lam_i| inside its bound), the others
         sliding with lam_i at the bound, opposing the motion. W is the inverse of the system
-        matrix: a joint impulse lam changes the velocities by W lam."""
+        matrix: a joint impulse lam changes the velocities by W lam. Returns lam and the joints
+        it stops (their velocity is then 0 up to rounding: the caller makes it exactly 0)."""
         n = len(v_free)
         lam = np.zeros(n)
         has = bound > 0
         if not has.any():
-            return lam
+            return lam, has
         # warm start: a joint that friction alone cannot stop (diagonal estimate) slides
         sliding = has & (np.abs(v_free) > W.diagonal() * bound)
         lam[sliding] = -np.sign(v_free[sliding]) * bound[sliding]
@@ -167,17 +180,28 @@ class ArmBody:
             worst = s[k]
             lam[worst] = np.sign(lam_s[k]) * bound[worst]
             stuck[worst] = False
-        return lam
+        return lam, stuck
 
     def step(self, tau_motor: np.ndarray, dt: float, motor_damping: Optional[np.ndarray] = None) -> None:
         """One step under the motors' torques; `motor_damping` (N m s/rad per joint, taken
         implicitly like the friction's viscous part) is the part of the motors' torque that goes
-        as -c v: a position loop's D term and the back-EMF of a voltage-driven (PWM) servo."""
+        as -c v: a position loop's D term and the back-EMF of a voltage-driven (PWM) servo.
+
+        An arm at rest under the same inputs as the step that left it there stays there (the
+        step is a function of q, v, the inputs and the stops held): that step is not computed
+        again, which is what an emulated arm resting on its stops or held by friction costs."""
         model, data, q, v = self.model, self.data, self.q, self.v
+        tau_motor = np.asarray(tau_motor, float)
+        rest = self._rest
+        if (rest is not None and rest[3] is self.hand.target and np.array_equal(rest[0], q)
+                and np.array_equal(rest[1], tau_motor) and _same(rest[2], motor_damping) and not v.any()):
+            self.t += dt
+            return
+        q0, locked0 = q, self.locked.copy()
         A = pin.crba(model, data, q).copy()
         A[self._lower_tri] = A.T[self._lower_tri]  # M, symmetric
         h = pin.nonLinearEffects(model, data, q, v)
-        rhs = A @ v + dt * (np.asarray(tau_motor, float) - h)
+        rhs = A @ v + dt * (tau_motor - h)
         A[self._diag] += dt * (self.viscous if motor_damping is None else self.viscous + motor_damping)
         hand = self.hand
         if hand.target is not None:
@@ -196,14 +220,20 @@ class ArmBody:
         # stops first (unilateral constraints on the velocity after the step), then friction on
         # the free joints' reduced system
         side = self.locked
-        side[(side < 0) & (q > self.lower + 1e-9)] = 0  # a joint moved off its stop elsewhere (set_pose)
-        side[(side > 0) & (q < self.upper - 1e-9)] = 0
+        if side.any():
+            side[(side < 0) & (q > self.lower + 1e-9)] = 0  # a joint moved off its stop elsewhere (set_pose)
+            side[(side > 0) & (q < self.upper - 1e-9)] = 0
         v_new, free, W = self._stop_solve(A, rhs, (self.lower - q) / dt, (self.upper - q) / dt, side)
-        if len(free) == len(side):
-            v_new = v_new + W @ self._friction_impulse(W, v_new, dt * self.coulomb)
+        if free is None or len(free) == len(side):
+            lam, stuck = self._friction_impulse(W, v_new, dt * self.coulomb)
+            v_new = v_new + W @ lam
+            v_new[stuck] = 0.0
         elif len(free):
             v_f = v_new[free]
-            v_new[free] = v_f + W @ self._friction_impulse(W, v_f, dt * self.coulomb[free])
+            lam, stuck = self._friction_impulse(W, v_f, dt * self.coulomb[free])
+            v_f = v_f + W @ lam
+            v_f[stuck] = 0.0
+            v_new[free] = v_f
         q_new = q + dt * v_new
         # the stops hold above; this only catches rounding (inelastic)
         low, high = q_new < self.lower, q_new > self.upper
@@ -212,3 +242,7 @@ class ArmBody:
         self.q = np.clip(q_new, self.lower, self.upper)
         self.v = v_new
         self.t += dt
+        # a fixed point: from rest, to the same rest (a step that only stops the arm is none)
+        at_rest = not v.any() and not v_new.any() and np.array_equal(self.q, q0) and np.array_equal(self.locked, locked0)
+        self._rest = (self.q.copy(), tau_motor.copy(), None if motor_damping is None else np.array(motor_damping, float),
+                      self.hand.target) if at_rest and (self.hand.posture is None or self.hand.target is None) else None
