@@ -136,15 +136,12 @@ class EmulatedArm:
         self.body.hand.posture = q
         return self.body.tip_pose(q)
 
-    def advance(self, now: float, max_steps: Optional[int] = None) -> None:
-        """Integrate the physics up to `now` (s, same clock as start_time), `max_steps` steps
-        at most (None: as many as it takes)."""
+    def advance(self, now: float) -> None:
+        """Integrate the physics up to `now` (s, same clock as start_time)."""
         behind = now - self.t
         if behind > self.MAX_BEHIND:
             self.dropped_time += behind - self.MAX_BEHIND
             self.t = now - self.MAX_BEHIND
-        if max_steps is not None:
-            now = min(now, self.t + (max_steps + 0.5) * self.PHYSICS_DT)
         stepped = False
         modes = self.modes
         while self.t + self.PHYSICS_DT <= now + 1e-12:

@@ -45,8 +45,8 @@ class EmulatorOptions:
 
 QUIET_S = 0.0002  # s without an instruction before the physics runs (a tick's reads and writes come closer)
 RETURN_DELAY_UNIT = 2e-6  # s per step of Return Delay Time(9)
-OVERDUE_STEPS = 4  # physics steps an overdue arm takes while an instruction waits (8 ms, about 1-2 ms of work)
-READ_BYTES = 1024  # read from a client at most per round (about 70 pings, 1 ms of answering): the rest waits
+OVERDUE_S = 4 * 0.002  # s an arm may fall behind while instructions keep coming before it takes a step among them
+READ_BYTES = 256  # read from a client at most per round (about 18 pings, 0.3 ms of answering): the rest waits
 HUNG_UP_POLL_S = 0.002  # s between looks at a port no client holds open (is one back?)
 
 
@@ -94,7 +94,7 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
     whole step behind. Each step is stamped with its own time (`advance(now)` integrates in
     fixed steps up to now), so the delay changes when the work is done, not the motion; it
     keeps the emulator from taking the CPU in the middle of the loop's tick. A step overdue is
-    taken even while instructions wait (a few at a time, the bus served between them), and the
+    taken even while instructions wait (one at a time, the bus served between them), and the
     time an answer waits out its Return Delay Time is free for the physics.
     """
     from modpack.leader.dxl import load_motors
@@ -139,6 +139,8 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
         fds[master] = name
         hung[master] = now  # no client yet: the master reads EIO until one opens the port
         ports[name] = path
+    for arm in arms.values():  # the time building them took, integrated before a client can ask
+        arm.advance(time.monotonic())
     control_out.write(json.dumps({"ports": ports, "pid": os.getpid()}) + "\n")
     control_out.flush()
     control_fd = control_in.fileno()
@@ -227,6 +229,8 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
                     if request.get("cmd") == "reset":  # power-cycle every arm: fresh servos and pose
                         for k, name in enumerate(options.arms):
                             arms[name] = build(k, name, time.monotonic())
+                        for arm in arms.values():
+                            arm.advance(time.monotonic())
                         reply = {"ok": True}
                     else:
                         reply = _control(arms, request, stop)
@@ -247,21 +251,24 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
             busy = options.wait_for_quiet_bus and now < last_input + quiet_s
             if now < due or (busy and now < due + EmulatedArm.PHYSICS_DT):
                 continue  # nothing to integrate yet, or the bus is busy and we are less than a step behind
-            # Physics one arm at a time, up to now (or EmulatedArm.MAX_BEHIND); an instruction
-            # that arrives meanwhile is answered first, unless the arm is a whole step behind:
-            # then it gets OVERDUE_STEPS all the same before the bus is served again, or a client
-            # that never pauses, or writes faster than this loop takes it in, would starve it
-            # (READ_BYTES keeps each round's share of the bus short). An answer that falls due
-            # during a step goes out after it: late, never early.
+            # Physics one arm at a time, the one furthest behind first, up to now (or
+            # EmulatedArm.MAX_BEHIND). An instruction that arrives meanwhile is answered first,
+            # unless that arm is OVERDUE_S behind: then it catches up half of that all the same
+            # before the bus is served again, or a client that never pauses, or writes faster
+            # than this loop takes it in, would starve it (READ_BYTES keeps each round's share of
+            # the bus short). An answer that falls due during a step goes out after it: late,
+            # never early.
             served = [fd for fd in fds if fd not in hung]
-            for arm in arms.values():
+            for arm in sorted(arms.values(), key=lambda a: a.t):
                 t = time.monotonic()
                 if t < arm.t + EmulatedArm.PHYSICS_DT:
                     continue
-                waiting = options.wait_for_quiet_bus and served and bool(select.select(served, [], [], 0)[0])
-                if waiting and t < arm.t + 2 * EmulatedArm.PHYSICS_DT:
+                if options.wait_for_quiet_bus and served and select.select(served, [], [], 0)[0]:
+                    if t >= arm.t + OVERDUE_S:  # caught up to half of that, then the bus again
+                        arm.advance(t - OVERDUE_S / 2)
+                        flush(time.monotonic())
                     break
-                arm.advance(t, max_steps=OVERDUE_STEPS if waiting else None)
+                arm.advance(t)
                 flush(time.monotonic())
     finally:
         for fd in fds:
