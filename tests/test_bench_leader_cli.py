@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -27,6 +28,17 @@ def test_bench_leader_prints_every_case_and_what_it_ran_under():
     assert "the servos read with Fast Sync Read" in proc.stdout
     assert "host stalls (a thread that never sleeps" in proc.stdout
     assert "real servos at 4 Mbit/s: 153 bytes a tick" in proc.stdout  # 7 servos, Fast Sync Read
+    # the tick with Return Delay Time as the driver sets it and as the factory ships it, one run
+    text = " ".join(proc.stdout.split())  # rich wraps long lines
+    m = re.search(r"Return Delay Time \(500 Hz, no busy process, (.+?)\): tick p50 ([\d.]+) ms \(sync read "
+                  r"([\d.]+) ms\) with 0, as the driver sets it; ([\d.]+) ms \(sync read ([\d.]+) ms, .*?with the "
+                  r"factory's 250 \(500 us before each status packet\); on real servos it adds ([\d.]+) ms a tick", text)
+    assert m, proc.stdout
+    read, (tick0, read0, tick250, read250, added) = m.group(1), map(float, m.groups()[1:])
+    assert added == (0.5 if read.endswith("Fast Sync Read") else 3.5)  # once, or once per servo (7)
+    # the emulator waits the 500 us (nominally +0.5 ms a read; a loaded machine blurs a 1 s
+    # case's median by 0.2-0.3 ms, and a driver that set 0 anyway gave -0.1 ms)
+    assert read250 > read0 + 0.2, (read0, read250)
 
 
 @pytest.mark.parametrize("args,message", [

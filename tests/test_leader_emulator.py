@@ -487,6 +487,9 @@ def test_return_delay_time_is_set_to_zero(emulator, motors):
         port.closePort()
     with _driver(emulator, motors) as drv:
         assert [drv._read(r.bus_id, dxl.RETURN_DELAY, "return delay") for r in motors.servos] == [0] * len(motors.servos)
+    emulator.reset()
+    with _driver(emulator, motors, return_delay=None) as drv:  # as the bench's factory case: left as shipped
+        assert [drv._read(r.bus_id, dxl.RETURN_DELAY, "return delay") for r in motors.servos] == [250] * len(motors.servos)
 
 
 @pytest.fixture(scope="module")

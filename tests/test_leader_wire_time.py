@@ -41,3 +41,11 @@ def test_rby1m_write_is_five_goal_currents_not_four():
 def test_a_servo_count_alone_is_refused():
     with pytest.raises(TypeError, match="actuated"):
         predicted_wire_ms(8)
+
+
+def test_the_factory_return_delay_is_waited_once_by_fast_sync_read_and_per_servo_by_the_plain_one():
+    motors = load_motors(leader_arms_dir() / "arx5_6dof")  # 7 servos
+    assert predicted_wire_ms(motors)["delay_ms"] == 0.0  # Return Delay Time 0, as the driver sets it
+    fast, plain = (predicted_wire_ms(motors, fast=f, return_delay_us=500.0) for f in (True, False))
+    assert fast["delay_ms"] == pytest.approx(0.5) and plain["delay_ms"] == pytest.approx(3.5)
+    assert fast["with_latency_ms"] == pytest.approx(fast["wire_ms"] + 1.0 + 0.5)

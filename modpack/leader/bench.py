@@ -194,12 +194,14 @@ def pacer_floor(rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False
 
 def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False,
              arms: int = 2, wake_latency_us: Optional[int] = 0, slice_us: Optional[int] = 100,
-             sync_read: str = "auto") -> dict:
+             sync_read: str = "auto", return_delay: Optional[int] = 0) -> dict:
     """The full loop on the emulated bus, paced by RatePacer (sleep, as every process): `arms`
     arms (each on its own pseudo-terminal), read, computed and written per tick; the times
     returned are per tick (all arms). `wake_latency_us` and `slice_us` are the requests the arms
     module makes (the `realtime` config; None: none), "realtime" says what was granted;
-    `sync_read` is modules.arms.sync_read, "sync_read" how the driver reads."""
+    `sync_read` is modules.arms.sync_read, "sync_read" how the driver reads; `return_delay` the
+    Return Delay Time (2 us steps) the driver sets (0, as the arms module; None: the servos'
+    own, the factory's 250), which the emulator waits before each status packet."""
     from modpack.bus.messages import JointCommand, JointState
     from modpack.bus import codec
     from modpack.leader.driver import LeaderDriver
@@ -217,7 +219,7 @@ def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float =
                                              slice_us=slice_us)) as emu:
             drivers = [LeaderDriver(a, emu.ports[a], motors, 4_000_000,
                                     [j.current_limit_ma if j.actuated else None for j in motors.joints],
-                                    latency_ms=16.0, retries=10, sync_read=sync_read).open()
+                                    latency_ms=16.0, retries=10, sync_read=sync_read, return_delay=return_delay).open()
                        for a in names]
             read_note = drivers[0].read_note
             ctls = [_controller(motors, haptics=True) for _ in names]
@@ -257,7 +259,7 @@ def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float =
             "read_p50_ms": ms(bus_t, 50), "read_p99_ms": ms(bus_t, 99),
             "write_p50_ms": ms(write_t, 50), "compute_p50_ms": ms(comp_t, 50), "compute_p99_ms": ms(comp_t, 99),
             "servos": len(motors.servos), "actuated": len(motors.actuated), "retries": sum(d.stats.retries for d in drivers),
-            "realtime": realtime_note, "sync_read": read_note}
+            "realtime": realtime_note, "sync_read": read_note, "return_delay": return_delay}
 
 
 def late_after_stretch(late_ms: np.ndarray, tick_ms: np.ndarray, period_ms: float) -> dict:
@@ -308,13 +310,15 @@ def host_stalls(seconds: float = 3.0, wake_latency_us: Optional[int] = 0) -> dic
 
 
 def predicted_wire_ms(servos, baudrate: int = 4_000_000, actuated: Optional[int] = None, latency_ms: float = 1.0,
-                      fast: bool = True) -> dict:
-    """Bytes on the wire per tick and what they cost on real servos (Return Delay Time 0, as the
-    driver sets it): the read instruction (14 + n ids out) and its answer (Fast Sync Read: one
-    packet of 8 + n x 14 bytes; plain Sync Read: n packets of 21), the sync write (14 + 3 x
-    actuated out: Goal Current of the actuated joints only; the gripper's goal position is
-    written once, at start), 10 bits a byte, one USB latency round trip for the read (the write
-    needs no answer).
+                      fast: bool = True, return_delay_us: float = 0.0) -> dict:
+    """Bytes on the wire per tick and what they cost on real servos: the read instruction (14 +
+    n ids out) and its answer (Fast Sync Read: one packet of 8 + n x 14 bytes; plain Sync Read:
+    n packets of 21), the sync write (14 + 3 x actuated out: Goal Current of the actuated joints
+    only; the gripper's goal position is written once, at start), 10 bits a byte, one USB
+    latency round trip for the read (the write needs no answer), and each servo's Return Delay
+    Time before it answers (`return_delay_us`: 0 as the driver sets it, 500 the factory's; once
+    for a Fast Sync Read, whose one packet the first servo opens, as the emulator waits it;
+    n times for the plain one) in "delay_ms".
 
     `servos` is the arm (its LeaderMotors: both counts come from its motors.yaml) or the number
     of servos read, and then `actuated` must be given (len(motors.actuated)): it differs per arm
@@ -329,8 +333,10 @@ def predicted_wire_ms(servos, baudrate: int = 4_000_000, actuated: Optional[int]
     read_bytes = (14 + servos) + answer
     write_bytes = 14 + actuated * 3
     byte_ms = 10.0 / baudrate * 1e3
-    return {"read_bytes": read_bytes, "write_bytes": write_bytes,
-            "wire_ms": (read_bytes + write_bytes) * byte_ms, "with_latency_ms": (read_bytes + write_bytes) * byte_ms + latency_ms}
+    delay_ms = return_delay_us * 1e-3 * (1 if fast else servos)
+    wire_ms = (read_bytes + write_bytes) * byte_ms
+    return {"read_bytes": read_bytes, "write_bytes": write_bytes, "wire_ms": wire_ms, "delay_ms": delay_ms,
+            "with_latency_ms": wire_ms + latency_ms + delay_ms}
 
 
 def main() -> None:  # python -m modpack.leader.bench

@@ -148,10 +148,13 @@ class LeaderDriver:
     def __init__(self, arm: str, port: str, motors: LeaderMotors, baudrate: int,
                  current_limits_ma: Sequence[Optional[float]], gripper_limit_ma: Optional[float] = None,
                  watchdog_s: float = 0.1, retries: int = 3, latency_ms: float = 4.0,
-                 gripper_goal: Optional[float] = None, sync_read: str = "auto"):
+                 gripper_goal: Optional[float] = None, sync_read: str = "auto", return_delay: Optional[int] = 0):
         if sync_read not in dxl.SYNC_READ_MODES:
             raise DriverError(f"{arm} leader: sync_read must be one of {', '.join(dxl.SYNC_READ_MODES)}, not {sync_read!r}")
         self.sync_read = sync_read  # auto: Fast Sync Read if the servos answer it at start; fast: required; plain: never
+        # Return Delay Time(9) set at open (2 us steps); None leaves the servos' own (the bench
+        # measures the factory's 250 beside the 0 the arms module uses)
+        self.return_delay = return_delay
         self.fast = False  # the loop reads with Fast Sync Read (decided in open())
         self.read_note = "Sync Read"  # how the loop reads, and why, for the operator
         self.adapter_note: Optional[str] = None  # what open() changed on the USB adapter (its latency timer)
@@ -283,8 +286,11 @@ class LeaderDriver:
         for row in self.rows:
             self._write(row.bus_id, dxl.TORQUE_ENABLE, 0, "torque off")
         for row in self.rows:  # factory default 250 (500 us): seven servos' plain Sync Read would take 3.5 ms
-            if self._read(row.bus_id, dxl.RETURN_DELAY, "return delay time") != 0:
-                self._write(row.bus_id, dxl.RETURN_DELAY, 0, "return delay time")  # EEPROM: written only when it differs
+            if self.return_delay is None:
+                break
+            if self._read(row.bus_id, dxl.RETURN_DELAY, "return delay time") != self.return_delay:
+                # EEPROM: written only when it differs
+                self._write(row.bus_id, dxl.RETURN_DELAY, self.return_delay, "return delay time")
         for row in self.rows:
             if row.operating_mode is None:
                 continue  # passive: position sensing only, torque stays off

@@ -23,6 +23,20 @@ from modpack.runtime.ports import free_tcp_port
 BUS_CASE_START_S = 7.5
 LEADER_LOOP_START_S, LEADER_COMPUTE_S = 2.0, (2.0, 3.0)
 LEADER_HOLD_S = 20.0  # s, the hold from 8 poses (14-20 s an arm here)
+
+
+def return_delay_line(driver: dict, factory: dict, added_ms: float) -> str:
+    """The per-tick cost of the arms loop with Return Delay Time as the driver sets it (0) and
+    as the factory ships it (250: 500 us), both from one run of `modpack bench leader` (500 Hz,
+    no busy process; `driver` and `factory` are bus_loop's results), and `added_ms`, what the
+    factory's delay adds to a tick on real servos (predicted_wire_ms' delay_ms)."""
+    read = driver["sync_read"] if factory["sync_read"] == driver["sync_read"] else (
+        f"{driver['sync_read']}; with 250: {factory['sync_read']}")
+    return (f"Return Delay Time (500 Hz, no busy process, {read}): tick p50 "
+            f"{driver['tick_p50_ms']:.3f} ms (sync read {driver['read_p50_ms']:.3f} ms) with 0, as the driver sets it; "
+            f"{factory['tick_p50_ms']:.3f} ms (sync read {factory['read_p50_ms']:.3f} ms, p99 tick "
+            f"{factory['tick_p99_ms']:.3f} ms, {factory['ticks_per_s']:.0f} ticks/s) with the factory's 250 (500 us "
+            f"before each status packet); on real servos it adds {added_ms:.2f} ms a tick")
 BASE_STEPS_S = (5.0, 6.0)
 IK_S, VIDEO_START_S = 7.0, 5.0
 SIM_STEPS_S, SIM_STACK_START_S = (9.0, 11.0, 5.0), 20.0
@@ -132,9 +146,10 @@ def register(app: typer.Typer) -> None:
         cases = [(rate, busy) for rate in (500.0, 1000.0) for busy in (False, True)]
         computes = ((leader_arm, False), ("rby1m_7dof", True))
         stall_s = 3.0
-        weights = [w for _ in cases for w in (seconds, seconds + LEADER_LOOP_START_S)] + [*LEADER_COMPUTE_S, stall_s,
-                                                                                         LEADER_HOLD_S]
+        weights = [w for _ in cases for w in (seconds, seconds + LEADER_LOOP_START_S)] + [
+            seconds + LEADER_LOOP_START_S, *LEADER_COMPUTE_S, stall_s, LEADER_HOLD_S]
         compute = []
+        loops = {}
         with BenchProgress("bench leader", weights) as progress:
             for rate, busy in cases:
                 beside = ", beside a busy process" if busy else ""
@@ -142,8 +157,8 @@ def register(app: typer.Typer) -> None:
                 floor = pacer_floor(rate, seconds, busy, wake, slice_req)
                 progress(f"{rate:g} Hz{beside}: the arms loop on the emulated bus")
                 try:
-                    r = bus_loop(leader_arm, rate, seconds, busy, arms=arms, wake_latency_us=wake, slice_us=slice_req,
-                                 sync_read=sync_read)
+                    r = loops[rate, busy] = bus_loop(leader_arm, rate, seconds, busy, arms=arms, wake_latency_us=wake,
+                                                     slice_us=slice_req, sync_read=sync_read)
                 except DriverError as err:
                     raise fail(f"bench leader: {err}", code=1) from None
                 table.add_row(f"{rate:g}", "yes" if busy else "no", f"{r['ticks_per_s']:.0f}",
@@ -152,6 +167,14 @@ def register(app: typer.Typer) -> None:
                               f"{r['read_p50_ms']:.3f}", f"{r['read_p99_ms']:.3f}", f"{r['write_p50_ms']:.3f}",
                               f"{r['compute_p50_ms']:.3f}", f"{r['tick_p99_ms']:.3f}", str(r["late_wakes"]),
                               str(r["late_after_stretch"]), str(r["retries"]))
+            progress("500 Hz: the arms loop with the factory's Return Delay Time (250: 500 us)")
+            # read as the case it is set beside did (a plain read there: plain here too)
+            same_read = "plain" if loops[500.0, False]["sync_read"] != "Fast Sync Read" else sync_read
+            try:
+                factory = bus_loop(leader_arm, 500.0, seconds, False, arms=arms, wake_latency_us=wake,
+                                   slice_us=slice_req, sync_read=same_read, return_delay=None)
+            except DriverError as err:
+                raise fail(f"bench leader: {err}", code=1) from None
             for name, haptics in computes:
                 progress(f"compute only, {name}")
                 compute.append(compute_tick(name, haptics=haptics))
@@ -177,10 +200,13 @@ def register(app: typer.Typer) -> None:
                       f"{stalls['gaps_over_0_5_ms']} gaps over 0.5 ms, {stalls['gaps_over_1_ms']} over 1 ms, longest "
                       f"{stalls['longest_ms']:.2f} ms; each one lands in some tick's period error", highlight=False)
         console.print(hold["line"], highlight=False)
-        w = predicted_wire_ms(motors, fast=r["sync_read"] == "Fast Sync Read")
+        fast = r["sync_read"] == "Fast Sync Read"
+        w = predicted_wire_ms(motors, fast=fast)
         console.print(f"real servos at 4 Mbit/s: {w['read_bytes'] + w['write_bytes']} bytes a tick = "
                       f"{w['wire_ms']:.3f} ms on the wire, {w['with_latency_ms']:.2f} ms with a 1 ms USB latency "
                       "timer (plus compute)", highlight=False)
+        added = predicted_wire_ms(motors, fast=factory["sync_read"] == "Fast Sync Read", return_delay_us=500.0)
+        console.print(return_delay_line(loops[500.0, False], factory, added["delay_ms"]), highlight=False)
 
     @bench_app.command("base")
     def base() -> None:
