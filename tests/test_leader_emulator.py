@@ -21,7 +21,11 @@ from modpack.leader.emulator.process import EmulatorOptions, EmulatorProcess
 from modpack.paths import leader_arms_dir
 
 ARX = leader_arms_dir() / "arx5_6dof"
-Q0 = [0.0, 0.6, 0.6, 0.0, 0.0, 0.0]
+Q0 = [0.0, 0.6, 0.6, 0.0, 0.0, 0.0]  # joints 2 and 3 up: with torque off the arm falls onto its stops
+# Where each test's emulator starts: joints 2-4 on their stops, 1, 5 and 6 where friction holds
+# them (no zeros but on the stops, so a sign or offset error shows). With torque off nothing
+# moves, and an arm at rest is not stepped: the emulator leaves the machine's CPU to the client.
+START = [0.4, 0.0, 0.0, -1.5708, 0.3, 0.2]
 
 
 @given(st.binary(max_size=64))
@@ -81,7 +85,7 @@ def motors():
 
 @pytest.fixture(scope="module")
 def _emulator_process():
-    with EmulatorProcess(EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": Q0})) as emu:
+    with EmulatorProcess(EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": START})) as emu:
         yield emu
 
 
@@ -129,8 +133,8 @@ def test_sdk_ping_read_write_on_the_pty(emulator, motors):
 def test_driver_configures_servos_and_reads_the_pose(emulator, motors, sync_read):
     with _driver(emulator, motors, sync_read=sync_read) as drv:
         assert drv.fast == (sync_read == "fast")
-        # the arm falls from Q0 (zero current): the reading is its pose at some moment between
-        # two looks at the emulator's true state (each joint falls one way; the registers are
+        # the reading is the arm's pose at some moment between two looks at the emulator's true
+        # state (at rest from START; a joint that moved would move one way; the registers are
         # the pose of the physics' last step)
         q0 = np.asarray(emulator.state("left_arm")["q"])
         reading = drv.read()
@@ -147,9 +151,6 @@ def test_driver_configures_servos_and_reads_the_pose(emulator, motors, sync_read
                 assert limit <= j.current_limit_ma + 1e-9
                 assert limit >= j.current_limit_ma - j.current_unit_ma
     assert emulator.state("left_arm")["torque_on"] == [False] * 6  # torque off on close
-
-
-REST = [0.0, 0.0, 0.0, -1.5708, 0.0, 0.0]  # joints 2-4 on their stops: with torque off nothing moves
 
 
 def test_gravity_current_written_over_the_bus_holds_the_arm(emulator, motors):
@@ -175,8 +176,7 @@ def test_gravity_current_written_over_the_bus_holds_the_arm(emulator, motors):
         while time.monotonic() < t_end:
             tick(drv)
 
-    emulator.set_pose("left_arm", REST)
-    with _driver(emulator, motors) as drv:
+    with _driver(emulator, motors) as drv:  # at rest on its stops (START): nothing falls meanwhile
         hold(drv, 0.05)
         emulator.set_pose("left_arm", Q0)
         # settled: the actuated joints at rest for 0.1 s (within 5 s, however loaded the machine)
@@ -201,7 +201,7 @@ def test_gravity_current_written_over_the_bus_holds_the_arm(emulator, motors):
 def eager_emulator():
     """An emulator whose physics never waits for a quiet bus: the reference for what the waiting
     costs (for one test: left running, its physics would load the machine under the tests after)."""
-    options = EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": Q0}, wait_for_quiet_bus=False)
+    options = EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": START}, wait_for_quiet_bus=False)
     with EmulatorProcess(options) as emu:
         yield emu
 
@@ -276,8 +276,8 @@ def test_requested_read_is_collected_and_retried(emulator, motors, sync_read):
         reading = drv.read()
         after = drv.read().position
         assert drv.stats.retries >= 1
-        # the unpowered arm sags while the retry waits out its timeout (longer on a loaded
-        # machine): the retried reading is the arm's position at some moment in between
+        # the retried reading is the arm's position at some moment between the reads before
+        # and after it (a joint that moved while the retry waited out its timeout moved one way)
         lo, hi = np.minimum(before, after) - 0.01, np.maximum(before, after) + 0.01
         assert np.all((reading.position >= lo) & (reading.position <= hi)), (before, reading.position, after)
         assert reading.bus_time > 0
@@ -494,7 +494,7 @@ def test_return_delay_time_is_set_to_zero(emulator, motors):
 
 @pytest.fixture(scope="module")
 def old_firmware():
-    options = EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": Q0}, fast_sync_read=False)
+    options = EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": START}, fast_sync_read=False)
     with EmulatorProcess(options) as emu:
         yield emu
 
@@ -503,7 +503,7 @@ def test_firmware_without_fast_sync_read_falls_back_or_is_refused(old_firmware, 
     with _driver(old_firmware, motors, sync_read="auto") as drv:
         assert not drv.fast
         assert drv.read_note.startswith("Sync Read (Fast Sync Read not answered: no valid Fast Sync Read reply")
-        # the unpowered arm sags: the reading is its position at some moment between two looks
+        # the reading is the arm's position at some moment between two looks
         q0 = np.asarray(old_firmware.state("left_arm")["q"])
         reading = drv.read().position[:6]
         q1 = np.asarray(old_firmware.state("left_arm")["q"])
