@@ -243,9 +243,11 @@ def test_return_delay_time_is_waited_before_each_status_packet(emulator_process)
         assert len(got) == 11 and got[8] == 0, got
     finally:
         port.close()
-    times = _ping_times(path, ids=(1, 2))  # interleaved: the machine's load weighs on both alike
-    factory, quick = min(times[1]), min(times[2])
-    assert factory >= 0.0005, f"ping round trip {factory * 1e3:.2f} ms with a 500 us return delay"
+    times = _ping_times(path, ids=(1, 2), n=25)  # interleaved: the machine's load weighs on both alike
+    assert min(times[1]) >= 0.0005, f"ping round trip {min(times[1]) * 1e3:.2f} ms with a 500 us return delay"
+    # medians, not minima: a stretch in which every ping waits for the CPU (another process on
+    # the machine) lifts the quick ones' minimum by 0.3-0.4 ms (0.58 against 0.76 ms once)
+    factory, quick = np.median(times[1]), np.median(times[2])
     assert quick < factory - 0.0003, f"ping round trip {quick * 1e3:.2f} ms with no return delay, {factory * 1e3:.2f} with 500 us"
     emulator_process.reset()
 
