@@ -1,8 +1,8 @@
-"""The evaluation of a deploy run in simulation: success by scenario, as the paper reports it.
+"""The evaluation of a deploy run: success by scenario, as the paper reports it.
 
-Each rollout the recorder committed carries the task's verdict (`sim.success`, from the
-task's own success check when the episode ended) and its scenario (cloth colour x basket
-side; shelf). `evaluate` counts them per scenario in the order of the task's rollout table,
+Each rollout the recorder committed in simulation carries the task's verdict (`sim.success`,
+from the task's own success check when the episode ended) and its scenario (cloth colour x
+basket side; shelf); on a robot, the outcome the operator gave it, in one row. `evaluate` counts them per scenario in the order of the task's rollout table,
 `write` saves `evaluation.json` and `success.png` (a bar per scenario) in the output folder.
 """
 
@@ -16,7 +16,7 @@ from modpack.datasets.reader import Dataset, DatasetError
 
 
 def scenario_label(scenario: dict) -> str:
-    return ", ".join(f"{k}={v}" for k, v in scenario.items())
+    return ", ".join(f"{k}={v}" for k, v in scenario.items()) or "every rollout"
 
 
 def evaluate(rollouts: Path, names: list[str], task: str, checkpoint: str,
@@ -31,15 +31,24 @@ def evaluate(rollouts: Path, names: list[str], task: str, checkpoint: str,
             committed = ep.committed
         except DatasetError:
             continue
-        if not committed or not sim:
+        if not committed or ep.outcome == "discard":
             continue
+        # a simulated task's own check; with a person at the robot, the outcome they gave; an
+        # unattended rollout of a world without a task check has no verdict (None: not counted)
+        if sim:
+            success = bool(sim.get("success"))
+        elif ep.attrs.get("stopped_by") == "operator" and ep.outcome in ("success", "failure"):
+            success = ep.outcome == "success"
+        else:
+            success = None
         episodes.append({"episode": name, "seed": sim.get("seed"), "scenario": dict(sim.get("scenario") or {}),
-                         "success": bool(sim.get("success")), "stopped_by": ep.attrs.get("stopped_by", ""),
+                         "success": success, "stopped_by": ep.attrs.get("stopped_by", ""),
                          "duration_s": ep.attrs.get("duration_s")})
     rows: list[dict] = []
     for scenario in order or []:
         rows.append({"scenario": dict(scenario), "label": scenario_label(scenario), "success": 0, "total": 0})
-    for ep in episodes:
+    judged = [ep for ep in episodes if ep["success"] is not None]
+    for ep in judged:
         row = next((r for r in rows if r["scenario"] == ep["scenario"]), None)
         if row is None:
             row = {"scenario": ep["scenario"], "label": scenario_label(ep["scenario"]), "success": 0, "total": 0}
@@ -48,7 +57,8 @@ def evaluate(rollouts: Path, names: list[str], task: str, checkpoint: str,
         row["success"] += int(ep["success"])
     return {"checkpoint": checkpoint, "task": task, "episodes": episodes,
             "by_scenario": [r for r in rows if r["total"]],
-            "success": sum(int(e["success"]) for e in episodes), "total": len(episodes)}
+            "success": sum(int(e["success"]) for e in judged), "total": len(judged),
+            "unjudged": len(episodes) - len(judged)}
 
 
 def write(result: dict, out: Path) -> tuple[Path, Path]:
