@@ -21,7 +21,11 @@ from modpack.leader.emulator.process import EmulatorOptions, EmulatorProcess
 from modpack.paths import leader_arms_dir
 
 ARX = leader_arms_dir() / "arx5_6dof"
-Q0 = [0.0, 0.6, 0.6, 0.0, 0.0, 0.0]
+Q0 = [0.0, 0.6, 0.6, 0.0, 0.0, 0.0]  # joints 2 and 3 up: with torque off the arm falls onto its stops
+# Where each test's emulator starts: joints 2-4 on their stops, 1, 5 and 6 where friction holds
+# them (no zeros but on the stops, so a sign or offset error shows). With torque off nothing
+# moves, and an arm at rest is not stepped: the emulator leaves the machine's CPU to the client.
+START = [0.4, 0.0, 0.0, -1.5708, 0.3, 0.2]
 
 
 @given(st.binary(max_size=64))
@@ -81,7 +85,7 @@ def motors():
 
 @pytest.fixture(scope="module")
 def _emulator_process():
-    with EmulatorProcess(EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": Q0})) as emu:
+    with EmulatorProcess(EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": START})) as emu:
         yield emu
 
 
@@ -129,11 +133,17 @@ def test_sdk_ping_read_write_on_the_pty(emulator, motors):
 def test_driver_configures_servos_and_reads_the_pose(emulator, motors, sync_read):
     with _driver(emulator, motors, sync_read=sync_read) as drv:
         assert drv.fast == (sync_read == "fast")
+        # the reading is the arm's pose at some moment between two looks at the emulator's true
+        # state (at rest from START; a joint that moved would move one way; the registers are
+        # the pose of the physics' last step)
+        q0 = np.asarray(emulator.state("left_arm")["q"])
         reading = drv.read()
+        q1 = np.asarray(emulator.state("left_arm")["q"])
         drv.write_currents(np.zeros(len(drv.actuated_rows)))
         state = emulator.state("left_arm")
         assert reading.position.shape == (7,)
-        np.testing.assert_allclose(reading.position[:6], state["q"], atol=0.01)
+        lo, hi = np.minimum(q0, q1) - 0.01, np.maximum(q0, q1) + 0.01
+        assert np.all((reading.position[:6] >= lo) & (reading.position[:6] <= hi)), (q0, reading.position[:6], q1)
         # operating mode, current limit and watchdog as configured; passive joints stay off
         assert state["torque_on"] == [j.actuated for j in motors.joints]
         for j, limit in zip(motors.joints, state["current_limit_ma"]):
@@ -144,31 +154,65 @@ def test_driver_configures_servos_and_reads_the_pose(emulator, motors, sync_read
 
 
 def test_gravity_current_written_over_the_bus_holds_the_arm(emulator, motors):
+    """Gravity compensation over the bus holds the arm where the hand leaves it: the arm rests
+    on its stops while the driver opens (torque off, nothing falls), the loop runs, the arm is
+    put at Q0 (as a hand would), the loop settles it, and then it holds for 2 s; released, it
+    falls (so what held it was the current, not friction or a stop)."""
     from modpack.modules.arms.control import ArmController, JointLimits, LeaderModel
 
     limits = JointLimits.build([j.actuated for j in motors.joints], [j.torque_per_current for j in motors.joints],
                                [j.current_limit_ma for j in motors.joints], damping=[0.1] * 6)
     ctl = ArmController(LeaderModel(motors.urdf), limits)
+    act = limits.actuated
+
+    def tick(drv):
+        r = drv.read()
+        drv.write_currents(ctl.step(r.position[:6], r.velocity[:6], 0.002)[act])
+        time.sleep(0.002)
+        return r
+
     def hold(drv, seconds):
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
-            r = drv.read()
-            drv.write_currents(ctl.step(r.position[:6], r.velocity[:6], 0.002)[limits.actuated])
-            time.sleep(0.002)
+            tick(drv)
 
-    with _driver(emulator, motors) as drv:
-        # the arm falls with torque off from power-up until open() is done (a few ms, longer on
-        # a loaded machine): let compensation catch it, then measure what it holds
-        hold(drv, 0.3)
+    with _driver(emulator, motors) as drv:  # at rest on its stops (START): nothing falls meanwhile
+        hold(drv, 0.05)
+        emulator.set_pose("left_arm", Q0)
+        # settled: the actuated joints at rest for 0.1 s (within 5 s, however loaded the machine)
+        still_since, deadline = None, time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            moving = np.max(np.abs(tick(drv).velocity[:6][act])) > 0.02
+            now = time.monotonic()
+            still_since = None if moving else (still_since or now)
+            if still_since is not None and now - still_since >= 0.1:
+                break
+        assert still_since is not None, "the compensated arm never came to rest"
         start = drv.read().position[:6]
+        assert np.all(np.abs(start - Q0)[act] < 0.2), start  # caught near where it was put, not on a stop
         hold(drv, 2.0)
         end = drv.read().position[:6]
-    assert np.degrees(np.max(np.abs(end - start)[limits.actuated])) < 2.0
+    assert np.degrees(np.max(np.abs(end - start)[act])) < 2.0
+    time.sleep(0.3)  # torque off: the arm falls
+    assert np.degrees(np.max(np.abs(np.asarray(emulator.state("left_arm")["q"]) - end)[act])) > 10.0
 
 
-def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, motors):
-    """The physics waits for a quiet bus, but never for long: under a client that pings with
-    no pause as long as the quiet time, the arm is still integrated in real time."""
+@pytest.fixture
+def eager_emulator():
+    """An emulator whose physics never waits for a quiet bus: the reference for what the waiting
+    costs (for one test: left running, its physics would load the machine under the tests after)."""
+    options = EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": START}, wait_for_quiet_bus=False)
+    with EmulatorProcess(options) as emu:
+        yield emu
+
+
+def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, eager_emulator, motors):
+    """The physics waits for a quiet bus, but never for long: under a client that streams
+    Sync Writes (zero Goal Current, no status packets) faster than the emulator takes them in,
+    so that an instruction is always waiting, the arm is integrated as much as in an emulator
+    beside it that never waits for the bus, streamed to alike in the same second (both need
+    the same CPU for the same packets, so a loaded machine starves both alike: what it skips
+    then is no property of the loop)."""
     import os
     import termios
     import tty
@@ -176,31 +220,42 @@ def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, motors):
     def integrated(a: dict, b: dict) -> float:  # s of physics integrated (not skipped) from a to b
         return (b["t"] - a["t"]) - (b["dropped_time"] - a["dropped_time"])
 
-    # the floor: how much the emulator integrates in 0.5 s of a quiet bus on this machine now
-    # (a loaded machine starves it too, and time it skips then is no property of the loop)
-    quiet0 = emulator.state("left_arm")
-    time.sleep(0.5)
-    floor = integrated(quiet0, emulator.state("left_arm"))
-    fd = os.open(emulator.ports["left_arm"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-    tty.setraw(fd, termios.TCSANOW)
-    ping = p.build_packet(motors.servos[0].bus_id, p.PING, b"")
+    fds = []
+    for emu in (emulator, eager_emulator):
+        fds.append(os.open(emu.ports["left_arm"], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK))
+        tty.setraw(fds[-1], termios.TCSANOW)
+    ids = [j.bus_id for j in motors.joints if j.actuated]
+    zero = bytes([dxl.GOAL_CURRENT[0], 0, dxl.GOAL_CURRENT[1], 0]) + b"".join(bytes([i, 0, 0]) for i in ids)
+    burst = p.build_packet(p.BROADCAST_ID, p.SYNC_WRITE, zero) * 8
     try:
-        before, wall0 = emulator.state("left_arm"), time.monotonic()
-        while time.monotonic() - wall0 < 0.5:
-            os.write(fd, ping)
+        before, eager0, wall0 = emulator.state("left_arm"), eager_emulator.state("left_arm"), time.monotonic()
+        while time.monotonic() - wall0 < 1.0:
+            for fd in fds:
+                try:
+                    os.write(fd, burst)
+                except BlockingIOError:  # the emulator is behind: its input is full, the bus busy still
+                    pass
             time.sleep(0.00005)
-            try:
-                os.read(fd, 4096)
-            except BlockingIOError:
-                pass
-        state = emulator.state("left_arm")
+        state, eager = emulator.state("left_arm"), eager_emulator.state("left_arm")
     finally:
-        os.close(fd)
-    assert state["counters"]["packets"] > 200  # the bus was busy the whole time
-    # Most of the busy half second was integrated, as much as of the quiet one (unloaded it
-    # skips ~none; a loop that waited for a quiet bus skipped over a third).
-    busy = integrated(before, state)
-    assert busy > 0.75 * floor, (busy, floor)
+        for fd in fds:
+            os.close(fd)
+        # the pty holds what the emulator had not read yet: let it take all of it in, or the
+        # next test's first instruction waits behind a second of Sync Writes
+        seen, deadline = -1, time.monotonic() + 5.0
+        while time.monotonic() < deadline and seen != (seen := emulator.state("left_arm")["counters"]["packets"]):
+            time.sleep(0.05)
+    # the bus was busy the whole time: the emulator took packets in all along and had more
+    # waiting when the second ended
+    assert state["counters"]["packets"] - before["counters"]["packets"] > 200
+    assert seen > state["counters"]["packets"]
+    # A loop that waited for a quiet bus, or that put off a step overdue whenever an
+    # instruction was waiting, integrates next to nothing here (0.000-0.006 s against the
+    # reference's 0.3-0.8 s, measured with a CPU-bound process beside them); this one as much
+    # as the reference, give or take how two emulators that both have more work than CPU
+    # happen to share it (0.56 to 1.7 times the reference's).
+    busy, floor = integrated(before, state), integrated(eager0, eager)
+    assert busy > floor / 3, (busy, floor)
 
 
 def test_dropped_replies_are_retried(emulator, motors, sync_read):
@@ -221,8 +276,8 @@ def test_requested_read_is_collected_and_retried(emulator, motors, sync_read):
         reading = drv.read()
         after = drv.read().position
         assert drv.stats.retries >= 1
-        # the unpowered arm sags while the retry waits out its timeout (longer on a loaded
-        # machine): the retried reading is the arm's position at some moment in between
+        # the retried reading is the arm's position at some moment between the reads before
+        # and after it (a joint that moved while the retry waited out its timeout moved one way)
         lo, hi = np.minimum(before, after) - 0.01, np.maximum(before, after) + 0.01
         assert np.all((reading.position >= lo) & (reading.position <= hi)), (before, reading.position, after)
         assert reading.bus_time > 0
@@ -313,7 +368,19 @@ def test_modpack_leader_emulate_serves_any_sdk_client():
         port = PortHandler(first.split(": ", 1)[1])
         ph = PacketHandler(2.0)
         assert port.openPort() and port.setBaudRate(4_000_000)
-        model, result, _ = ph.ping(port, 2)
+        # The SDK waits 34 ms for an answer. The emulator has just started, both arms falling
+        # onto their stops, on a loaded machine: as a client on a slow bus would, try again
+        # (3 times at most), and drop what a timed-out try left on the port before the next.
+        def tries(transact):
+            for _ in range(3):
+                out = transact()
+                if (out[1] if isinstance(out, tuple) else out) == COMM_SUCCESS:
+                    return out
+                time.sleep(0.05)
+                port.clearPort()
+            return out
+
+        model, result, _ = tries(lambda: ph.ping(port, 2))
         # the SDK's own group Fast Sync Read against the plain one, present position of servos 1-3
         from dynamixel_sdk import GroupSyncRead
 
@@ -322,7 +389,7 @@ def test_modpack_leader_emulate_serves_any_sdk_client():
             group = GroupSyncRead(port, ph, dxl.PRESENT_POSITION[0], 4)
             for dxl_id in (1, 2, 3):
                 group.addParam(dxl_id)
-            assert (group.fastSyncRead() if fast else group.txRxPacket()) == COMM_SUCCESS
+            assert tries(group.fastSyncRead if fast else group.txRxPacket) == COMM_SUCCESS
             positions[fast] = [dxl.signed(group.getData(i, dxl.PRESENT_POSITION[0], 4), 4) for i in (1, 2, 3)]
         port.closePort()
         assert (result, model) == (COMM_SUCCESS, 1020)
@@ -420,11 +487,14 @@ def test_return_delay_time_is_set_to_zero(emulator, motors):
         port.closePort()
     with _driver(emulator, motors) as drv:
         assert [drv._read(r.bus_id, dxl.RETURN_DELAY, "return delay") for r in motors.servos] == [0] * len(motors.servos)
+    emulator.reset()
+    with _driver(emulator, motors, return_delay=None) as drv:  # as the bench's factory case: left as shipped
+        assert [drv._read(r.bus_id, dxl.RETURN_DELAY, "return delay") for r in motors.servos] == [250] * len(motors.servos)
 
 
 @pytest.fixture(scope="module")
 def old_firmware():
-    options = EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": Q0}, fast_sync_read=False)
+    options = EmulatorOptions(leader=str(ARX), arms=["left_arm"], q0={"left_arm": START}, fast_sync_read=False)
     with EmulatorProcess(options) as emu:
         yield emu
 
@@ -433,7 +503,7 @@ def test_firmware_without_fast_sync_read_falls_back_or_is_refused(old_firmware, 
     with _driver(old_firmware, motors, sync_read="auto") as drv:
         assert not drv.fast
         assert drv.read_note.startswith("Sync Read (Fast Sync Read not answered: no valid Fast Sync Read reply")
-        # the unpowered arm sags: the reading is its position at some moment between two looks
+        # the reading is the arm's position at some moment between two looks
         q0 = np.asarray(old_firmware.state("left_arm")["q"])
         reading = drv.read().position[:6]
         q1 = np.asarray(old_firmware.state("left_arm")["q"])
