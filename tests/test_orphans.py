@@ -73,18 +73,24 @@ def test_sigkill_of_the_supervisor_leaves_no_worker(seed, tmp_path):
     port = free_port()
     cmd = [sys.executable, "-m", "modpack.cli.main", *stage, "robot=arx5", "operator=scripted",
            f"record.root={tmp_path}", "dashboard=false", f"bus.listen=[tcp/127.0.0.1:{port}]"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    stderr = tmp_path / "stderr.txt"
+    with stderr.open("wb") as err:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
     seen: set[int] = set()
 
     def workers() -> set[int]:
         seen.update(_workers_of(proc.pid))
         return seen
 
+    def ended() -> str:  # a supervisor that exited before the kill: why (its last lines)
+        return "" if proc.poll() is None else f"; it exited {proc.returncode}: {stderr.read_text()[-600:]}"
+
     try:
         if phase == "start-up":
-            assert wait_for(lambda: workers(), 120), "no worker started"
+            assert wait_for(lambda: workers() or proc.poll() is not None, 120) and seen, "no worker started" + ended()
         else:
-            assert wait_for(lambda: _running(port, 5 if stage is RECORD else 2), 120), "the stack never ran"
+            assert wait_for(lambda: proc.poll() is not None or _running(port, 5 if stage is RECORD else 2), 120) \
+                and proc.poll() is None, "the stack never ran" + ended()
             workers()
             if phase == "shutdown":
                 os.kill(proc.pid, signal.SIGINT)

@@ -44,13 +44,11 @@ def _die_with_runner() -> None:
     import os
 
     runner = os.environ.pop("MODPACK_DIE_WITH", None)
-    if not runner:
+    if not runner or not runner.isdigit():
         return
-    from modpack.runtime.process import PR_SET_PDEATHSIG, _prctl
-    import signal
+    from modpack.runtime.process import die_with
 
-    _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    if str(os.getppid()) != runner:  # it died before the request was made
+    if not die_with(int(runner)):
         raise SystemExit(143)
 
 

@@ -24,6 +24,7 @@ from typing import Optional
 import numpy as np
 
 from modpack.datasets import interpolate
+from modpack.modules.head.mapping import pose_from_xyz_rot6d
 
 HEAD_POSE = "head_pose"
 
@@ -134,8 +135,6 @@ class ActionDecoder:
     def commands(self, actions: np.ndarray, base_pose: np.ndarray, measured: dict[str, np.ndarray]) -> np.ndarray:
         """`base_pose`: the base pose (x, y, yaw) the observation saw; `measured`: each group's
         measured positions (the neck solver's other joints and its warm start)."""
-        from modpack.modules.head.mapping import pose_from_xyz_rot6d
-
         actions = np.asarray(actions, float)
         if actions.ndim != 2 or actions.shape[1] != self.action_dim:
             raise DeployError(f"the policy gave actions of shape {actions.shape}, robot.action needs K x {self.action_dim}")

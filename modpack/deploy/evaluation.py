@@ -13,10 +13,7 @@ from pathlib import Path
 from typing import Optional
 
 from modpack.datasets.reader import Dataset, DatasetError
-
-
-def scenario_label(scenario: dict) -> str:
-    return ", ".join(f"{k}={v}" for k, v in scenario.items()) or "every rollout"
+from modpack.tasks.base import Scenario
 
 
 def evaluate(rollouts: Path, names: list[str], task: str, checkpoint: str,
@@ -46,12 +43,12 @@ def evaluate(rollouts: Path, names: list[str], task: str, checkpoint: str,
                          "duration_s": ep.attrs.get("duration_s")})
     rows: list[dict] = []
     for scenario in order or []:
-        rows.append({"scenario": dict(scenario), "label": scenario_label(scenario), "success": 0, "total": 0})
+        rows.append({"scenario": dict(scenario), "label": Scenario.from_dict(scenario).label, "success": 0, "total": 0})
     judged = [ep for ep in episodes if ep["success"] is not None]
     for ep in judged:
         row = next((r for r in rows if r["scenario"] == ep["scenario"]), None)
         if row is None:
-            row = {"scenario": ep["scenario"], "label": scenario_label(ep["scenario"]), "success": 0, "total": 0}
+            row = {"scenario": ep["scenario"], "label": Scenario.from_dict(ep["scenario"]).label, "success": 0, "total": 0}
             rows.append(row)
         row["total"] += 1
         row["success"] += int(ep["success"])

@@ -157,12 +157,19 @@ def name_process(name: str) -> None:
     _prctl(PR_SET_NAME, f"mp-{name}".encode()[:15])
 
 
+def die_with(parent: int) -> bool:
+    """Ask the kernel for SIGTERM when this process's parent dies (PR_SET_PDEATHSIG); False
+    when `parent` is already gone (it died before the request was made)."""
+    _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    return os.getppid() == parent
+
+
 def _watch_parent(parent: int, flag: "_StopFlag") -> None:
     """No worker outlives its supervisor: the kernel sends SIGTERM when the supervisor dies
     (PR_SET_PDEATHSIG), and a thread that sees the parent gone asks the loop to stop, then
     ends the process after ORPHAN_GRACE even if the main thread is stuck (a lock the dead
     supervisor held, a device that does not answer)."""
-    _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    alive = die_with(parent)
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -172,7 +179,7 @@ def _watch_parent(parent: int, flag: "_StopFlag") -> None:
         os._exit(3)
 
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
-    if os.getppid() != parent:  # it died before the request was made
+    if not alive:
         flag.stop = True
 
 

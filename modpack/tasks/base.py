@@ -34,9 +34,14 @@ class Scenario:
     def __getitem__(self, key: str) -> str:
         return dict(self.values)[key]
 
+    @classmethod
+    def from_dict(cls, values: dict) -> "Scenario":
+        return cls(tuple((str(k), str(v)) for k, v in values.items()))
+
     @property
     def label(self) -> str:
-        return ", ".join(f"{k}={v}" for k, v in self.values)
+        """"colour=red, side=left"; "every rollout" for a task without scenarios."""
+        return ", ".join(f"{k}={v}" for k, v in self.values) or "every rollout"
 
     def as_dict(self) -> dict[str, str]:
         return dict(self.values)
