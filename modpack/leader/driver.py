@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
-from dynamixel_sdk import BROADCAST_ID, COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PortHandler
+from dynamixel_sdk import BROADCAST_ID, COMM_RX_CORRUPT, COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PortHandler
 from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 
 from modpack.leader import dxl, usb_adapter
@@ -232,18 +232,30 @@ class LeaderDriver:
             if result == COMM_SUCCESS or attempt == self.retries:
                 break
             self.stats.retries += 1
+            self._let_late_replies_pass()
         self._check(dxl_id, what, result, error)
 
     def _read(self, dxl_id: int, reg: tuple[int, int], what: str) -> int:
         addr, size = reg
-        fn = {1: self.ph.read1ByteTxRx, 2: self.ph.read2ByteTxRx, 4: self.ph.read4ByteTxRx}[size]
         for attempt in range(self.retries + 1):
-            value, result, error = fn(self.port, dxl_id, addr)
+            data, result, error = self.ph.readTxRx(self.port, dxl_id, addr, size)
+            if result == COMM_SUCCESS and len(data) != size:
+                # the status packet of an earlier instruction, answered after its timeout (the
+                # SDK matches replies by ID only): not this read's answer
+                result = COMM_RX_CORRUPT
             if result == COMM_SUCCESS or attempt == self.retries:
                 break
             self.stats.retries += 1
+            self._let_late_replies_pass()
         self._check(dxl_id, what, result, error)
-        return value
+        return int.from_bytes(bytes(data), "little")
+
+    def _let_late_replies_pass(self) -> None:
+        """After a failed transaction (set-up and configuration only, not the control loop's
+        reads): a reply that comes after its timeout would otherwise be taken for the answer to
+        the next instruction (same ID). Wait one packet timeout, then drop what came."""
+        time.sleep((2.0 * self.latency_ms + 2.0) / 1000.0)
+        self.port.clearPort()
 
     # ------------------------------------------------------------------ life cycle
     def open(self) -> "LeaderDriver":
