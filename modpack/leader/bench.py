@@ -152,7 +152,8 @@ def compute_tick(leader: str = "rby1m_7dof", ticks: int = 20000, haptics: bool =
             "p99_us": float(np.percentile(us, 99)), "mean_us": float(us.mean())}
 
 
-def _busy(stop) -> None:
+def _busy(stop, started) -> None:
+    started.set()
     x = 0
     while not stop.is_set():
         x = (x * 31 + 7) % 1000003
@@ -162,16 +163,24 @@ def _busy(stop) -> None:
 def _busy_beside(busy: bool):
     """A process that spins on a core for as long as the block runs (nothing when busy=False)."""
     ctx = mp.get_context("spawn")
-    stop = ctx.Event()
-    hog = ctx.Process(target=_busy, args=(stop,), daemon=True) if busy else None
+    stop, started = ctx.Event(), ctx.Event()
+    hog = ctx.Process(target=_busy, args=(stop, started), daemon=True) if busy else None
     if hog:
         hog.start()
+        # spinning before the measurement starts: a spawned process takes seconds to start on a
+        # loaded host, and one still starting when the case ended measured nothing beside it
+        # (and then found its Event's semaphore gone: a traceback)
+        if not started.wait(120):
+            hog.kill()
+            raise RuntimeError("the busy process did not start within 120 s")
     try:
         yield
     finally:
         if hog:
             stop.set()
-            hog.join(5)
+            hog.join(30)
+            if hog.is_alive():
+                hog.kill()
 
 
 def pacer_floor(rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False,

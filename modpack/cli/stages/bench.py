@@ -155,12 +155,15 @@ def register(app: typer.Typer) -> None:
             for rate, busy in cases:
                 beside = ", beside a busy process" if busy else ""
                 progress(f"{rate:g} Hz{beside}: the pacer alone (the floor)")
-                floor = pacer_floor(rate, seconds, busy, wake, slice_req)
+                try:
+                    floor = pacer_floor(rate, seconds, busy, wake, slice_req)
+                except RuntimeError as err:
+                    raise fail(f"bench leader: {err}", code=1) from None
                 progress(f"{rate:g} Hz{beside}: the arms loop on the emulated bus")
                 try:
                     r = loops[rate, busy] = bus_loop(leader_arm, rate, seconds, busy, arms=arms, wake_latency_us=wake,
                                                      slice_us=slice_req, sync_read=sync_read)
-                except DriverError as err:
+                except (DriverError, RuntimeError) as err:  # EmulatorError, a busy process that did not start
                     raise fail(f"bench leader: {err}", code=1) from None
                 table.add_row(f"{rate:g}", "yes" if busy else "no", f"{r['ticks_per_s']:.0f}",
                               f"{r['period_err_p50_ms']:.3f}", f"{r['period_err_p99_ms']:.3f}", str(r["overruns"]),
@@ -174,7 +177,7 @@ def register(app: typer.Typer) -> None:
             try:
                 factory = bus_loop(leader_arm, 500.0, seconds, False, arms=arms, wake_latency_us=wake,
                                    slice_us=slice_req, sync_read=same_read, return_delay=None)
-            except DriverError as err:
+            except (DriverError, RuntimeError) as err:  # EmulatorError, a busy process that did not start
                 raise fail(f"bench leader: {err}", code=1) from None
             for name, haptics in computes:
                 progress(f"compute only, {name}")
