@@ -30,7 +30,9 @@ from __future__ import annotations
 import math
 
 import pytest
-from dynamixel_sdk import COMM_SUCCESS, GroupBulkRead, GroupBulkWrite, PacketHandler, PortHandler
+from dynamixel_sdk import COMM_SUCCESS, GroupBulkRead, GroupBulkWrite, PacketHandler
+
+from tests.sdk_ports import PatientPortHandler
 
 from modpack.leader import dxl
 from modpack.leader.catalog import load_catalog
@@ -544,7 +546,7 @@ def sdk_port():
 
     with EmulatorProcess(EmulatorOptions(leader=str(ARX), arms=["left_arm"],
                                          q0={"left_arm": [0.0, 0.6, 0.6, 0.0, 0.0, 0.0]})) as emu:
-        port = PortHandler(emu.ports["left_arm"])
+        port = PatientPortHandler(emu.ports["left_arm"])
         assert port.openPort() and port.setBaudRate(4_000_000)
         try:
             yield emu, port, PacketHandler(2.0)

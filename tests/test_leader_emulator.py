@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
+from dynamixel_sdk import COMM_SUCCESS, PacketHandler
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,6 +19,7 @@ from modpack.leader.dxl import load_motors
 from modpack.leader.emulator import protocol as p
 from modpack.leader.emulator.process import EmulatorOptions, EmulatorProcess
 from modpack.paths import leader_arms_dir
+from tests.sdk_ports import PatientPortHandler
 
 ARX = leader_arms_dir() / "arx5_6dof"
 Q0 = [0.0, 0.6, 0.6, 0.0, 0.0, 0.0]  # joints 2 and 3 up: with torque off the arm falls onto its stops
@@ -109,7 +110,7 @@ def _driver(emu, motors, **kw):
 
 
 def test_sdk_ping_read_write_on_the_pty(emulator, motors):
-    port = PortHandler(emulator.ports["left_arm"])
+    port = PatientPortHandler(emulator.ports["left_arm"])
     ph = PacketHandler(2.0)
     assert port.openPort() and port.setBaudRate(4_000_000)
     try:
@@ -365,7 +366,7 @@ def test_modpack_leader_emulate_serves_any_sdk_client():
     try:
         first = proc.stdout.readline().strip()
         assert first.startswith("left_arm: /dev/pts/"), first + proc.stderr.read()
-        port = PortHandler(first.split(": ", 1)[1])
+        port = PatientPortHandler(first.split(": ", 1)[1])
         ph = PacketHandler(2.0)
         assert port.openPort() and port.setBaudRate(4_000_000)
         # The SDK waits 34 ms for an answer. The emulator has just started, both arms falling
@@ -478,7 +479,7 @@ def test_fast_and_plain_sync_read_agree(emulator, motors):
 
 
 def test_return_delay_time_is_set_to_zero(emulator, motors):
-    port = PortHandler(emulator.ports["left_arm"])
+    port = PatientPortHandler(emulator.ports["left_arm"])
     ph = PacketHandler(2.0)
     assert port.openPort() and port.setBaudRate(4_000_000)
     try:

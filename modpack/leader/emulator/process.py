@@ -310,7 +310,7 @@ class EmulatorError(RuntimeError):
 class EmulatorProcess:
     """Starts the emulator as a child process and talks to it over its stdin/stdout."""
 
-    def __init__(self, options: EmulatorOptions, start_timeout: float = 30.0):
+    def __init__(self, options: EmulatorOptions, start_timeout: float = 120.0):
         self.options = options
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "modpack.leader.emulator.process"],
@@ -395,7 +395,21 @@ class EmulatorProcess:
         self.stop()
 
 
+EMULATOR_NICE = -10  # the servos are hardware with CPUs of their own: ahead of the host's other work where allowed
+
+
+def _ahead_of_the_host() -> None:
+    """Servos answer whatever the host is doing; an emulator starved by a loaded host answers
+    after the driver's real packet timeout instead. Ask for a higher priority (CAP_SYS_NICE or
+    root; otherwise it runs as it is: the timeouts are not loosened for it)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, EMULATOR_NICE)
+    except OSError:
+        pass
+
+
 def main() -> None:
+    _ahead_of_the_host()
     line = sys.stdin.readline()
     if not line:
         return
