@@ -69,6 +69,12 @@ def test_calibrate_webxr_refuses_a_short_turn_with_the_reason(calibrated):
     assert not list(Path(short.args[-3]).parent.glob("*.yaml"))  # nothing written
 
 
+def back_at_start(poses: list, since: float, within: float = 0.01) -> bool:
+    """The newest base pose is within `within` m of the first one after `since`."""
+    after = [p for t, p in list(poses) if t >= since]
+    return len(after) > 1 and float(np.linalg.norm(after[-1][:2] - after[0][:2])) < within
+
+
 def test_teleop_scripted_base_follows_the_operators_square_within_2_cm(calibrated, port):
     proc, path, state, _ = calibrated
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -105,7 +111,12 @@ def test_teleop_scripted_base_follows_the_operators_square_within_2_cm(calibrate
                 time.sleep(0.05)
                 driving = next((t for t, s, *_ in list(teleop) if s == "driving"), None)
             assert driving is not None, "the scripted phone never drove the base"
-            while time.monotonic() < driving + last_side_done + 1.0 and run.poll() is None:
+            # the walk's fourth side is done at driving + last_side_done; a base in slow motion
+            # (an overloaded bridge) gets back to the start later: wait for it, 30 s at most
+            nominal_end = driving + last_side_done + 1.0
+            while time.monotonic() < nominal_end + 30.0 and run.poll() is None:
+                if time.monotonic() >= nominal_end and back_at_start(poses, driving):
+                    break
                 time.sleep(0.1)
         finally:
             run.send_signal(signal.SIGINT)

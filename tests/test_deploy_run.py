@@ -38,7 +38,8 @@ def ckpt(tmp_path_factory):
 
 
 def _deploy(args, port, timeout=240):
-    cmd = [*MODPACK, "deploy", "dashboard=false", f"bus.listen=[tcp/127.0.0.1:{port}]", *args]
+    # start-up on a loaded host: the bridge and the MuJoCo renderer took over 60 s to be ready
+    cmd = [*MODPACK, "deploy", "dashboard=false", f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=120", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=REPO)
 
 

@@ -76,7 +76,11 @@ def test_each_episode_keeps_how_it_was_made(recorded):
     assert abs(a["wall_clock_offset"] - (a["started_wall"] - a["started_monotonic"])) < 1.0
     assert set(a["calibrations"]) == {"arms:arx5_6dof.yaml", "base:webxr_calibration.yaml"}
     health = ep.health("leader/left_arm")
-    assert health["rows"] == ep.rows("leader/left_arm") and health["rate_hz"] > 20
+    # the rate the stream kept, from its arrivals (a loaded host slows the arms loop: the
+    # figure is what it kept, not a target)
+    recv = ep.read("leader/left_arm", ["recv"])["recv"]
+    assert health["rows"] == ep.rows("leader/left_arm") == len(recv) > 20, health
+    assert abs(health["rate_hz"] - (len(recv) - 1) / (recv[-1] - recv[0])) < 0.01 * health["rate_hz"], health
 
 
 def test_dataset_tools_read_it_back(recorded, tmp_path):

@@ -169,7 +169,8 @@ def _watch_parent(parent: int, flag: "_StopFlag") -> None:
     (PR_SET_PDEATHSIG), and a thread that sees the parent gone asks the loop to stop, then
     ends the process after ORPHAN_GRACE even if the main thread is stuck (a lock the dead
     supervisor held, a device that does not answer)."""
-    alive = die_with(parent)
+    if not die_with(parent):  # gone while this process was still starting: nothing is set up yet
+        os._exit(3)
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -179,8 +180,6 @@ def _watch_parent(parent: int, flag: "_StopFlag") -> None:
         os._exit(3)
 
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
-    if not alive:
-        flag.stop = True
 
 
 def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings, options: dict,
