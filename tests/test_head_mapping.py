@@ -90,6 +90,43 @@ def test_the_inverse_model_gives_back_the_camera_motion(r0, p0, r1, p1, rw):
     np.testing.assert_allclose(mapping.target(headset_pose_for(T_W_c1, B, T_H_W)).homogeneous, T_W_c1.homogeneous, atol=1e-9)
 
 
+def test_base_history_reads_while_the_bus_thread_adds():
+    """The head module's bus thread adds base states (and trims the old ones) while its loop
+    reads: an unguarded read between an add's appends found a pose missing (IndexError in a run)."""
+    import sys
+    import threading
+    import time
+
+    h = BaseHistory(horizon=0.05)
+    stop, errors = threading.Event(), []
+
+    def bus_thread():
+        k = 0
+        try:
+            while not stop.is_set():
+                k += 1
+                h.add(k * 0.001, k * 0.001, [k * 1e-3, 0.0, 0.0])
+        except Exception as err:
+            errors.append(err)
+
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # the threads interleave every few bytecodes, as on a busy host
+    thread = threading.Thread(target=bus_thread)
+    thread.start()
+    try:
+        end, reads = time.monotonic() + 2.0, 0
+        while time.monotonic() < end:
+            newest = h.stamps[-1] if h.stamps else 0.0
+            pose = h.at(newest - 0.0005)  # between the two newest: where an add is half done
+            assert pose is None or np.all(np.isfinite(pose))
+            reads += 1
+    finally:
+        stop.set()
+        thread.join()
+        sys.setswitchinterval(switch)
+    assert not errors and reads > 100, (errors, reads)
+
+
 def test_base_history_interpolates_extrapolates_and_wraps_yaw():
     h = BaseHistory(max_extrapolation=0.05)
     clock = 100.0  # the publisher's clock runs 100 s behind ours; transport takes 1 to 30 ms

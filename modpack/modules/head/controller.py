@@ -14,6 +14,7 @@ poses paired in T_neck = T_base^-1 T_target are of the same moment.
 
 from __future__ import annotations
 
+import threading
 from bisect import bisect_left
 from collections import deque
 from dataclasses import dataclass
@@ -57,8 +58,13 @@ class BaseHistory:
         self.velocities: deque[np.ndarray] = deque()
         self._offsets: deque[float] = deque(maxlen=256)
         self.offset = 0.0  # s, local time minus publisher stamp
+        self._lock = threading.Lock()
 
     def add(self, arrival: float, stamp: float, pose, velocity=None) -> None:
+        with self._lock:  # the module adds from the bus's thread while its loop reads (at)
+            self._add(arrival, stamp, pose, velocity)
+
+    def _add(self, arrival: float, stamp: float, pose, velocity=None) -> None:
         pose = np.asarray(pose, float)
         velocity = np.zeros(3) if velocity is None else np.asarray(velocity, float)
         if pose.shape != (3,) or not np.all(np.isfinite(pose)):
@@ -83,6 +89,10 @@ class BaseHistory:
 
     def at(self, t: float) -> np.ndarray | None:
         """x, y, yaw at local time t."""
+        with self._lock:
+            return self._at(t)
+
+    def _at(self, t: float) -> np.ndarray | None:
         if not self.stamps:
             return None
         s = t - self.offset
