@@ -52,6 +52,11 @@ class BusLost(DriverError):
     """The bus stopped answering after the bounded retries."""
 
 
+def reply_allowance_ms(latency_ms: float) -> float:
+    """ms a status packet may take beyond its bytes' time: the USB latency both ways, plus 2 ms."""
+    return 2.0 * latency_ms + 2.0
+
+
 class _WaitingPort(PortHandler):
     """PortHandler with a configurable USB latency in its packet timeout, which waits in
     select() for bytes instead of polling, and reads and writes the (non-blocking) tty file
@@ -64,7 +69,7 @@ class _WaitingPort(PortHandler):
 
     def setPacketTimeout(self, packet_length):
         self.packet_start_time = self.getCurrentTime()
-        self.packet_timeout = (self.tx_time_per_byte * packet_length) + 2.0 * self.latency_ms + 2.0
+        self.packet_timeout = (self.tx_time_per_byte * packet_length) + reply_allowance_ms(self.latency_ms)
 
     def _read_now(self, length: int) -> bytes:
         try:
@@ -254,7 +259,7 @@ class LeaderDriver:
         """After a failed transaction (set-up and configuration only, not the control loop's
         reads): a reply that comes after its timeout would otherwise be taken for the answer to
         the next instruction (same ID). Wait one packet timeout, then drop what came."""
-        time.sleep((2.0 * self.latency_ms + 2.0) / 1000.0)
+        time.sleep(reply_allowance_ms(self.latency_ms) / 1000.0)
         self.port.clearPort()
 
     # ------------------------------------------------------------------ life cycle
