@@ -104,6 +104,7 @@ class Recorder(LoopProcess):
             self.writer_reports[name] = report
             streams = report.get("streams") or {}
             progress = (report.get("state"), report.get("episode"), tuple(report.get("closed") or ()),
+                        report.get("writes"),
                         sum(int(v.get("written") or 0) for v in streams.values() if isinstance(v, dict)))
             if progress != self.writer_progress.get(name):  # heard: it is getting on with the work
                 self.writer_progress[name] = progress
@@ -218,9 +219,9 @@ class Recorder(LoopProcess):
         return all(self._closed_by(n) or not self.writer_alive.get(n, True) for n in self.writer_names)
 
     def _writers_silent(self, now: float) -> bool:
-        """Every writer that has not closed the episode has made no progress (rows written, state)
-        for record.close_timeout: one that still writes is waited for (a loaded machine gets it
-        done later)."""
+        """Every writer that has not closed the episode has made no progress (a zarr write
+        finished, rows written, its state) for record.close_timeout: one that still writes is
+        waited for (on a loaded host one stream's flush can take seconds; it gets done later)."""
         waiting = [n for n in self.writer_names if not self._closed_by(n) and self.writer_alive.get(n, True)]
         timeout = float(self.rcfg.close_timeout)
         return now >= self._close_deadline and all(now - self.writer_heard.get(n, 0.0) > timeout for n in waiting)

@@ -12,7 +12,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -64,8 +64,13 @@ class StreamHealth:
 class StreamWriter:
     AGE_SAMPLES = 4096
 
-    def __init__(self, episode: Path, stream: str, settings, fsync: bool = True):
+    def __init__(self, episode: Path, stream: str, settings, fsync: bool = True,
+                 on_write: Optional[Callable[[], None]] = None):
         self.episode = episode
+        # called after each zarr write that finished (an array's block, a resize, the attributes):
+        # the writer process reports these as progress, so a flush that a loaded host makes
+        # take seconds is seen to be getting on, one array at a time (recorder._writers_silent)
+        self._on_write = on_write or (lambda: None)
         self.stream = stream
         self.settings = settings  # the `record` config (codec, flush interval, shard length, stall timeout)
         self.fsync = fsync
@@ -140,6 +145,7 @@ class StreamWriter:
             self._reserve_rows(n1)
             for name, values in block.items():
                 self.arrays[name][n0:n1] = values
+                self._on_write()
             self.health.rows = n1
             self.health.shape_changes += mismatched
             self.group.attrs.update({"rows": n1})
@@ -169,6 +175,7 @@ class StreamWriter:
         capacity = (n // step + 1) * step
         for a in self.arrays.values():
             a.resize((capacity, *a.shape[1:]))
+            self._on_write()
 
     def _fsync(self, n0: int, n1: int) -> None:
         base = layout.stream_path(self.episode, self.stream)
@@ -198,6 +205,7 @@ class StreamWriter:
                 for a in self.arrays.values():  # the capacity ahead goes: arrays hold exactly the rows
                     if a.shape[0] != self.health.rows:
                         a.resize((self.health.rows, *a.shape[1:]))
+                        self._on_write()
                 self.group.attrs.update({"rows": self.health.rows, "health": summary})
             except OSError as err:
                 raise StreamWriteError(f"{self.stream}: {err.strerror or err}") from None

@@ -44,6 +44,7 @@ class Writer(LoopProcess):
         self.closed: list[str] = []  # episodes this writer closed (the recorder waits for its own)
         self.last_health: dict = {}
         self._last_flush = 0.0
+        self.writes = 0  # zarr writes finished, over the whole run (progress the recorder can see)
         self._lock = threading.RLock()
 
     # ------------------------------------------------------------------ setup
@@ -89,7 +90,8 @@ class Writer(LoopProcess):
                 self._close()
             self.episode, self.since, self.until, self.error = ev.episode, ev.since, None, None
             path = Path(ev.path)
-            self.writers = {s: StreamWriter(path, s, self.rcfg, fsync=bool(self.rcfg.fsync)) for s in self.stream_types}
+            self.writers = {s: StreamWriter(path, s, self.rcfg, fsync=bool(self.rcfg.fsync), on_write=self._wrote)
+                            for s in self.stream_types}
             self.state = "open"
             self._last_flush = now
         elif ev.action == "close" and ev.episode == self.episode and self.state in ("open", "error"):
@@ -99,6 +101,9 @@ class Writer(LoopProcess):
             else:
                 self._close()
         self._publish_status()
+
+    def _wrote(self) -> None:
+        self.writes += 1
 
     def _drain(self, now: float) -> None:
         for stream, box in self.inbox.items():
@@ -162,7 +167,7 @@ class Writer(LoopProcess):
         with self._lock:  # the loop and the report thread both publish
             now = time.monotonic()
             report = {"writer": self.name, "episode": self.episode, "state": self.state, "error": self.error,
-                      "closed": list(self.closed), "streams": self._stream_report(now)}
+                      "closed": list(self.closed), "writes": self.writes, "streams": self._stream_report(now)}
             if self.state == "closed":
                 report["health"] = self.last_health
             self.status_pub.put(WriterStatus(report=to_json(report)))
