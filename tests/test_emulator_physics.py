@@ -280,3 +280,30 @@ def test_the_port_looks_free_and_serves_each_client_session(emulator_process):
         assert len(_ping_times(path, n=3)[1]) == 3
         assert _holders(path) == set()
     assert emulator_process.alive()
+
+
+# ---------------------------------------------------------------- the scripted hand
+
+HELD = [0.0, 0.8, 0.8, 0.0, 0.0, 0.0]  # off the stops: the hand's grip is all that holds it
+
+
+@pytest.mark.parametrize("waits", [True, False])
+def test_a_waiting_hand_holds_the_leader_until_told_to_start(motors, waits):
+    """operator=scripted on emulated leaders: the hand holds the arm where it started until
+    the arms module tracks (`start_hand`), as an operator waits for the robot to engage.
+    A sweep that began with the emulator had moved a leader 0.45 rad by the time a slow
+    start-up engaged (limit 0.35 rad), and the run was refused."""
+    from modpack.leader.emulator.bus import EmulatedArm, HandScript
+
+    arm = EmulatedArm(motors, q0=HELD, script=HandScript(enabled=True, amplitude=0.25, period=4.0,
+                                                          wait_for_start=waits))
+    arm.body.hand.stiffness = 400.0
+    q = _run(arm, 3.0)
+    moved_before = np.abs(np.asarray(q) - HELD).max()
+    if not waits:
+        assert moved_before > 0.1  # the sweep runs from the start: what the waiting hand holds back
+        return
+    assert moved_before < 0.05, moved_before
+    arm.start_hand()
+    q = _run(arm, 3.0)
+    assert np.abs(np.asarray(q) - HELD).max() > 0.1  # and it sweeps once started

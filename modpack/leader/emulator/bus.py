@@ -49,6 +49,9 @@ class HandScript:
     period: float = 4.0  # s
     seed: int = 0
     fade_in: float = 1.0  # s, the sweep's amplitude grows from 0 over this time
+    # True: the hand holds the arm where it starts until start_hand() (an operator holds the
+    # leader at the follower's pose until the robot has engaged, then moves)
+    wait_for_start: bool = False
 
 
 @dataclass
@@ -105,6 +108,7 @@ class EmulatedArm:
         self._script_phase = rng.uniform(0, 2 * np.pi, n)
         self.dropped_time = 0.0  # s of physics skipped because the emulator fell behind
         self._next_target = start_time
+        self.hand_started = not self.script.wait_for_start
         # refused_writes: Sync/Bulk Write data a servo refused (no status packet tells the client)
         self.counters = {"packets": 0, "crc_rejected": 0, "dropped": 0, "corrupted": 0, "refused_writes": 0}
         # servos whose ID a write or a Factory Reset made one that another servo already has:
@@ -127,7 +131,10 @@ class EmulatedArm:
         s = self.script
         if not s.enabled:
             return None
-        ramp = min(1.0, max(0.0, (t - self.t0) / s.fade_in)) if s.fade_in > 0 else 1.0
+        if not self.hand_started:
+            ramp = 0.0  # the sweep's start: the arm held where it started
+        else:
+            ramp = min(1.0, max(0.0, (t - self.t0) / s.fade_in)) if s.fade_in > 0 else 1.0
         w = 2 * math.pi / s.period
         q = self._script_center + ramp * s.amplitude * np.sin(w * (t - self.t0) + self._script_phase) \
             - ramp * s.amplitude * np.sin(self._script_phase)
@@ -135,6 +142,12 @@ class EmulatedArm:
         self.grip_squeeze = 0.4 * ramp * (0.5 - 0.5 * math.cos(w * (t - self.t0)))
         self.body.hand.posture = q
         return self.body.tip_pose(q)
+
+    def start_hand(self) -> None:
+        """The held hand starts its sweep now (physics time), fading in from where it held the arm."""
+        if not self.hand_started:
+            self.hand_started = True
+            self.t0 = self.t
 
     def advance(self, now: float) -> None:
         """Integrate the physics up to `now` (s, same clock as start_time)."""

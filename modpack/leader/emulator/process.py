@@ -33,6 +33,7 @@ class EmulatorOptions:
     hand: bool = False  # a scripted operator's hand moves the arms
     hand_amplitude: float = 0.25  # rad, joint sweep of the scripted hand's target
     hand_period: float = 4.0  # s
+    hand_waits: bool = False  # the scripted hand holds the arm until the "start_hand" command
     hand_stiffness: float = 400.0  # N/m of the hand spring
     seed: int = 0
     mounting: dict = field(default_factory=dict)  # arm -> {"direction": [...], "offset": [...], "turns": [...]}
@@ -123,7 +124,7 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
         mount = options.mounting.get(name)
         mounting = Mounting(**mount) if mount else None
         script = HandScript(enabled=options.hand, amplitude=options.hand_amplitude, period=options.hand_period,
-                            seed=options.seed + k)
+                            seed=options.seed + k, wait_for_start=options.hand_waits)
         arm = EmulatedArm(motors, q0=options.q0.get(name), mounting=mounting, script=script,
                           friction_scale=options.friction_scale, start_time=now,
                           fast_sync_read=options.fast_sync_read)
@@ -295,6 +296,10 @@ def _control(arms, request: dict, stop: dict) -> dict:
             arm.body.q = np.clip(np.asarray(request["q"], float), arm.body.lower, arm.body.upper)
             arm.body.v[:] = 0.0
             return {"ok": True}
+        if cmd == "start_hand":
+            for arm in arms.values():
+                arm.start_hand()
+            return {"ok": True}
         if cmd == "stop":
             stop["flag"] = True
             return {"ok": True}
@@ -359,6 +364,10 @@ class EmulatorProcess:
 
     def set_pose(self, arm: str, q) -> None:
         self.request({"cmd": "set_pose", "arm": arm, "q": [float(x) for x in q]})
+
+    def start_hand(self) -> None:
+        """The scripted hands (EmulatorOptions.hand_waits) start their sweeps."""
+        self.request({"cmd": "start_hand"})
 
     def reset(self) -> None:
         """Power-cycle the emulated arms: fresh control tables, no faults, start poses."""

@@ -205,6 +205,8 @@ class ArmsModule(Module):
             self.cmd_pubs[arm].put(JointCommand(position=target, gripper=grip[arm]))
         if self.phase == "ramping" and all(r.done(now) for r in self.ramp.values()):
             self.phase = "tracking"
+            if self.emulator is not None and self.emulator.options.hand_waits:
+                self.emulator.start_hand()  # the scripted operator moves once the robot is engaged
 
     def _wrench(self, arm: str, now: float) -> Optional[np.ndarray]:
         sub = self.wrench_subs.get(arm)

@@ -159,7 +159,10 @@ def follower_home(cfg, arm: str) -> np.ndarray:
 
 def emulator_options(cfg, motors: LeaderMotors, arms: list[str], mappings: dict[str, ArmMapping]):
     """The emulator for leader.backend=sim: leaders start at the follower's home pose (where
-    an operator would put them), with the scripted hand on when operator=scripted."""
+    an operator would put them), with the scripted hand on when operator=scripted. The hand
+    holds them there until the module tracks, as an operator waits for the robot to engage:
+    a sweep that started with the emulator had moved a leader 0.45 rad away by the time a
+    slow start-up got to engage (limit 0.35 rad), and the run was refused."""
     from modpack.leader.emulator import EmulatorOptions
 
     a = cfg.modules.arms
@@ -172,6 +175,7 @@ def emulator_options(cfg, motors: LeaderMotors, arms: list[str], mappings: dict[
     return EmulatorOptions(
         leader=str(motors.folder), arms=list(arms), q0=q0, hand=scripted,
         hand_amplitude=float(s.arm_amplitude) if scripted else 0.0, hand_period=float(s.arm_period) if scripted else 4.0,
+        hand_waits=scripted,  # the scripted operator moves once the arms track (module.py starts it)
         hand_stiffness=float(a.sim_hand_stiffness), seed=int(s.seed) if scripted else 0, mounting=mounting,
         friction_scale=float(a.sim_friction_scale), slice_us=_slice_us(cfg))
 
