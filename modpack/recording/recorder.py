@@ -102,10 +102,9 @@ class Recorder(LoopProcess):
             return
         if name in self.writer_names:
             self.writer_reports[name] = report
-            streams = report.get("streams") or {}
+            # rows written only ever change after array writes, so the write count covers them
             progress = (report.get("state"), report.get("episode"), tuple(report.get("closed") or ()),
-                        report.get("writes"),
-                        sum(int(v.get("written") or 0) for v in streams.values() if isinstance(v, dict)))
+                        report.get("writes"))
             if progress != self.writer_progress.get(name):  # heard: it is getting on with the work
                 self.writer_progress[name] = progress
                 self.writer_heard[name] = time.monotonic()
@@ -220,7 +219,7 @@ class Recorder(LoopProcess):
 
     def _writers_silent(self, now: float) -> bool:
         """Every writer that has not closed the episode has made no progress (a zarr write
-        finished, rows written, its state) for record.close_timeout: one that still writes is
+        finished, its state) for record.close_timeout: one that still writes is
         waited for (on a loaded host one stream's flush can take seconds; it gets done later)."""
         waiting = [n for n in self.writer_names if not self._closed_by(n) and self.writer_alive.get(n, True)]
         timeout = float(self.rcfg.close_timeout)

@@ -67,7 +67,7 @@ class StreamWriter:
     def __init__(self, episode: Path, stream: str, settings, fsync: bool = True,
                  on_write: Optional[Callable[[], None]] = None):
         self.episode = episode
-        # called after each zarr write that finished (an array's block, a resize, the attributes):
+        # called after each zarr array write that finished (a block, a resize):
         # the writer process reports these as progress, so a flush that a loaded host makes
         # take seconds is seen to be getting on, one array at a time (recorder._writers_silent)
         self._on_write = on_write or (lambda: None)
