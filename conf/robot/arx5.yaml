@@ -75,4 +75,5 @@ bridge:
   backend: sim_kinematic
   rate_hz: 500.0
   state_rate_hz: 100.0
+  max_lead: 0.1  # s at maximum velocity a setpoint may run ahead of the measured state
   remote: false

@@ -31,7 +31,9 @@ class Bridge(LoopProcess):
         super().__init__(cfg, bus, name, options)
         robot = cfg.robot
         self.rate_hz = float(robot.bridge.rate_hz)
-        self.dt = 1.0 / self.rate_hz
+        self.dt = 1.0 / self.rate_hz  # s, the nominal tick
+        self.max_lead = float(robot.bridge.max_lead)
+        self._last_step: float | None = None
         self.state_period = 1.0 / float(robot.bridge.state_rate_hz)
         self.timeout = float(cfg.bus.command_timeout)
         self.model = RobotModel(robot)
@@ -43,8 +45,9 @@ class Bridge(LoopProcess):
 
     def setup(self) -> None:
         robot = self.cfg.robot
-        self.gates = {name: JointCommandGate(g, self.timeout) for name, g in self.model.groups.items()}
-        self.base_gate = BaseCommandGate(robot.base, self.timeout) if robot.base is not None else None
+        self.gates = {name: JointCommandGate(g, self.timeout, self.max_lead) for name, g in self.model.groups.items()}
+        self.base_gate = BaseCommandGate(robot.base, self.timeout, self.max_lead) if robot.base is not None else None
+        self._last_step = None
         self.follower.start()
         self._start_from_measured()
         state = self.latest_state
@@ -96,14 +99,15 @@ class Bridge(LoopProcess):
                 self._start_from_measured()
         state = self.follower.read(now)
         self.latest_state = state
+        dt = self.tick_dt(now)
         for name, gate in self.gates.items():
             measured = state.groups[name].position
-            self.setpoints[name] = gate.setpoint(self.setpoints[name], measured, now, self.dt)
+            self.setpoints[name] = gate.setpoint(self.setpoints[name], measured, now, dt)
             if name in self.gripper_setpoints:
-                self.gripper_setpoints[name] = gate.gripper_setpoint(self.gripper_setpoints[name], now, self.dt)
+                self.gripper_setpoints[name] = gate.gripper_setpoint(self.gripper_setpoints[name], now, dt)
         if self.base_gate is not None:
-            self.base_setpoint = self.base_gate.setpoint(self.base_setpoint, state.base_pose, now, self.dt)
-        self.follower.write(self.setpoints, self.gripper_setpoints, self.base_setpoint, self.dt)
+            self.base_setpoint = self.base_gate.setpoint(self.base_setpoint, state.base_pose, now, dt)
+        self.follower.write(self.setpoints, self.gripper_setpoints, self.base_setpoint, dt)
         if now >= self._next_state:
             self._publish_state(state)
             self._next_state = now + self.state_period
@@ -116,6 +120,16 @@ class Bridge(LoopProcess):
         if now >= self._next_status:
             self.status_pub.put(BridgeStatus(report=to_json(self.report())))
             self._next_status = now + STATUS_PERIOD
+
+    def tick_dt(self, now: float) -> float:
+        """The time this tick's setpoints step by: what passed since the last tick, so a loop
+        that runs late (a busy host, a slow follower read) moves the robot at the commanded
+        speed rather than in slow motion; the nominal tick on the first one; never more than
+        max_lead (after a stall the setpoint does not leap) nor less than a microsecond."""
+        last, self._last_step = self._last_step, now
+        if last is None:
+            return self.dt
+        return min(max(now - last, 1e-6), self.max_lead)
 
     def _publish_state(self, state) -> None:
         for name, s in state.groups.items():

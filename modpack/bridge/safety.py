@@ -7,8 +7,12 @@
   (modpack.bridge.freshness: its age is measured without trusting the other machine's clock).
 - A stream with no command for `command_timeout` (by arrival time, so clocks of other
   machines do not matter) holds: its target becomes the point where it can stop.
-- Each tick, the setpoint moves toward the target under velocity and acceleration limits
-  and never more than one tick of maximum velocity away from the measured state.
+- Each tick, the setpoint moves toward the target under velocity and acceleration limits,
+  stepped by the time that really passed since the last tick (a late loop does not slow the
+  robot down; one step covers at most `max_lead` of time), and never more than `max_lead` of
+  maximum velocity away from the measured state: a blocked follower's servo sees a bounded
+  error, and a follower that trails its setpoint by less than `max_lead` at full speed (every
+  position servo trails by some) moves at full speed.
 """
 
 from __future__ import annotations
@@ -81,9 +85,10 @@ class TrajectoryLimiter:
 class JointCommandGate:
     """Checks, clamps and step-limits the commands of one joint group."""
 
-    def __init__(self, group: JointGroup, timeout: float):
+    def __init__(self, group: JointGroup, timeout: float, max_lead: float):
         self.group = group
         self.timeout = timeout
+        self.max_lead = max_lead  # s at maximum velocity: the setpoint's bound around the measured state
         self.freshness = CommandFreshness(timeout)
         self.counters = GateCounters()
         self._target: _Target | None = None
@@ -129,8 +134,8 @@ class JointCommandGate:
         else:
             self.holding = False
         new = self.limiter.step(previous, target.value - previous, dt)
-        max_step = g.max_velocity * dt
-        new = g.clamp(np.clip(new, measured - max_step, measured + max_step))
+        lead = g.max_velocity * self.max_lead
+        new = g.clamp(np.clip(new, measured - lead, measured + lead))
         self.limiter.velocity = (new - previous) / dt  # what was actually commanded
         return new
 
@@ -153,8 +158,9 @@ class JointCommandGate:
 class BaseCommandGate:
     """Checks, clamps and step-limits absolute base targets (x, y, yaw in the odometry frame)."""
 
-    def __init__(self, base_cfg, timeout: float):
+    def __init__(self, base_cfg, timeout: float, max_lead: float):
         self.timeout = timeout
+        self.max_lead = max_lead  # s at maximum speed: the setpoint's bound around the measured pose
         self.freshness = CommandFreshness(timeout)
         self.max_distance = float(base_cfg.max_target_distance)
         self.counters = GateCounters()
@@ -201,14 +207,15 @@ class BaseCommandGate:
         if speed > self.vmax[0]:
             v[:2] *= self.vmax[0] / speed
             new[:2] = previous[:2] + v[:2] * dt
-        # At most one tick of maximum speed from the measured pose: planar by the norm (a
-        # per-axis clip let a lagging base get sqrt(2) ticks on a diagonal), yaw on its own.
+        # At most max_lead of maximum speed from the measured pose: planar by the norm (a
+        # per-axis clip let a lagging base get sqrt(2) times the bound on a diagonal), yaw on its own.
         step = new - measured
         step[2] = _wrap(step[2])
         planar = float(np.hypot(step[0], step[1]))
-        if planar > self.vmax[0] * dt:
-            step[:2] *= self.vmax[0] * dt / planar
-        step[2] = float(np.clip(step[2], -self.vmax[2] * dt, self.vmax[2] * dt))
+        lead = self.vmax * self.max_lead
+        if planar > lead[0]:
+            step[:2] *= lead[0] / planar
+        step[2] = float(np.clip(step[2], -lead[2], lead[2]))
         new = measured + step
         moved = new - previous
         moved[2] = _wrap(moved[2])

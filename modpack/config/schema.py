@@ -82,6 +82,9 @@ class BridgeConfig:
     backend: str = "sim_kinematic"  # follower backend registered under modpack.followers (sim_kinematic, ...)
     rate_hz: float = 500.0  # Hz, bridge control loop (commands in, state out); [50, 2000]
     state_rate_hz: float = 100.0  # Hz, joint/base/wrench state publication; (0, rate_hz]
+    max_lead: float = 0.1  # s, how far a setpoint may run ahead of the measured state, in time at maximum velocity; [0.001, 0.5]
+    # (max_lead bounds the error a blocked follower's servo sees; it must exceed the follower's
+    # tracking lag at full speed, 10-50 ms for a position servo, or the follower crawls)
     remote: bool = False  # the bridge runs on the robot's own machine (`modpack bridge`); teleop does not start it
 
 

@@ -97,8 +97,9 @@ def _add_servo(spec: mujoco.MjSpec, name: str, joint: str, kp: float, kv: float,
     """A PD servo with a velocity reference, as a robot's joint controller runs it:
     kp (q_ref - q) + kv (v_ref - v), as two actuators (`name`: position, ctrl q_ref;
     `name/v`: velocity, ctrl v_ref) that MuJoCo integrates implicitly. Following a ramp it
-    has no steady lag, which the bridge's limit (a setpoint at most one tick of maximum speed
-    from the measured position) needs."""
+    has no steady lag; its lag while accelerating (gravity, contact) stays well inside the
+    bridge's bound (a setpoint at most robot.bridge.max_lead of maximum speed from the
+    measured position)."""
     act = spec.add_actuator(name=name, target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT)
     act.set_to_position(kp=kp, kv=0.0)
     if lo is not None:
