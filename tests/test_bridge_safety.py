@@ -5,6 +5,8 @@ that lag and are pushed by dynamics). Every assertion reads the follower's measu
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -142,9 +144,45 @@ def test_any_finite_target_stays_in_limits_and_is_rate_limited(harness, data):
         f.assert_measured_in_limits(group, g)
 
 
+def _follower_time(h: Harness) -> float:
+    """The follower's own clock: simulated time for MuJoCo, the (synthetic) wall clock else."""
+    d = getattr(h.bridge.follower, "d", None)
+    return float(d.time) if d is not None else h.now
+
+
+@pytest.mark.parametrize("late", [1, 5, 30])
+def test_late_ticks_move_the_robot_at_its_limits_in_its_own_time(harness, late):
+    """Ticks `late` x the nominal period apart: each tick's setpoint step is at most max
+    velocity times the time the follower advances over it (MuJoCo takes at most 10 physics
+    steps a tick, so 30x late it falls behind the wall clock: stepping by wall time would then
+    move its joints 3x too fast in simulated time), and the fastest joint still gets to full
+    speed (a late loop is no slow motion)."""
+    h = harness
+    _reset(h)
+    h.now = time.monotonic()  # the clock setup() locked the simulation to (its first read)
+    group = sorted(h.bridge.model.groups)[0]
+    g = h.bridge.model.groups[group]
+    q0 = h.setpoint(group)
+    target = np.where(g.upper - q0 >= q0 - g.lower, g.upper, g.lower)
+    j = int(np.argmax(np.abs(target - q0) / g.max_velocity))
+    peak = 0.0
+    start = _follower_time(h)
+    while _follower_time(h) - start < 0.4:  # 0.4 s of the follower's time: past the acceleration
+        h.offer(group, target)
+        q_before, t_before = h.setpoint(group), _follower_time(h)
+        h.now += late * DT - DT
+        h.tick()
+        advanced = _follower_time(h) - t_before
+        step = np.abs(h.setpoint(group) - q_before)
+        assert np.all(step <= g.max_velocity * advanced * (1 + 1e-9) + 1e-9), (step, advanced)
+        peak = max(peak, step[j] / advanced / g.max_velocity[j])
+    assert peak > 0.99, peak
+
+
 def test_stale_command_holds(harness):
     h = harness
     _reset(h)
+    h.now = time.monotonic()  # the clock setup() locked the simulation to (its first read)
     group = sorted(h.bridge.model.groups)[0]
     g = h.bridge.model.groups[group]
     target = g.clamp(h.q(group) + 1.0)

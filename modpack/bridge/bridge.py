@@ -122,14 +122,14 @@ class Bridge(LoopProcess):
             self._next_status = now + STATUS_PERIOD
 
     def tick_dt(self, now: float) -> float:
-        """The time this tick's setpoints step by: what passed since the last tick, so a loop
-        that runs late (a busy host, a slow follower read) moves the robot at the commanded
-        speed rather than in slow motion; the nominal tick on the first one; never more than
-        max_lead (after a stall the setpoint does not leap) nor less than a microsecond."""
+        """The time this tick's setpoints step by: what passed since the last tick in the
+        follower's time (Follower.tick_time: the wall clock for a robot), so a loop that runs
+        late (a busy host, a slow follower read) moves the robot at the commanded speed rather
+        than in slow motion; the nominal tick on the first one; never more than max_lead (after
+        a stall the setpoint does not leap) nor less than a microsecond."""
         last, self._last_step = self._last_step, now
-        if last is None:
-            return self.dt
-        return min(max(now - last, 1e-6), self.max_lead)
+        elapsed = self.dt if last is None else now - last
+        return min(max(self.follower.tick_time(elapsed), 1e-6), self.max_lead)
 
     def _publish_state(self, state) -> None:
         for name, s in state.groups.items():

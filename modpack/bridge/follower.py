@@ -81,6 +81,13 @@ class Follower(ABC):
     def read(self, now: float) -> FollowerState:
         """The robot's measured state."""
 
+    def tick_time(self, elapsed: float) -> float:
+        """The time (s) this tick's setpoints stand for, called after `read`: for a robot the
+        wall time since the last tick (`elapsed`); a simulation that advances its own clock
+        says how far it will step before the next tick, so its robot never moves faster, in
+        its own time, than the bridge's limits."""
+        return elapsed
+
     @abstractmethod
     def write(self, joint_setpoints: dict[str, np.ndarray], gripper_setpoints: dict[str, float],
               base_setpoint: np.ndarray | None, dt: float) -> None:

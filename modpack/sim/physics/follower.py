@@ -70,6 +70,7 @@ class MujocoFollower(Follower):
         else:
             self.scene.home()
         self._clock = None  # (wall, sim) time pair the simulation is locked to; set on the next read
+        self._due: int | None = None  # physics steps the next write takes (tick_time counts them)
         self.dropped_steps = 0  # physics steps skipped because the loop fell more than MAX_CATCH_UP behind
 
     # -- state
@@ -110,9 +111,16 @@ class MujocoFollower(Follower):
         return np.concatenate([root_rot.T @ contact_force, root_rot.T @ contact_torque])
 
     # -- motion
+    def tick_time(self, elapsed: float) -> float:
+        """Simulated time the next write steps (not the wall time that passed: after a tick
+        later than MAX_CATCH_UP steps the simulation falls behind the wall clock, and a
+        setpoint stepped by wall time would then move faster than the limits in its time)."""
+        self._due = self._steps_due()
+        return self._due * self.m.opt.timestep
+
     def write(self, joint_setpoints, gripper_setpoints, base_setpoint, dt: float) -> None:
         d = self.d
-        steps = self._steps_due()
+        steps, self._due = self._due or self._steps_due(), None
         interval = steps * self.m.opt.timestep  # simulated time until the next write: the setpoints' own velocity is per this
         for name, q in joint_setpoints.items():
             g = self.scene.groups[name]
