@@ -7,6 +7,7 @@ import time
 import numpy as np
 
 from modpack.bus.messages import JointState
+from modpack.recording.writer import Writer
 from modpack.runtime.process import FatalError, LoopProcess
 
 
@@ -123,3 +124,31 @@ class IdleWork(Ticker):
 
     background = True
     background_policy = "idle"
+
+
+class SlowTeardown(Ticker):
+    """A teardown that takes `seconds`, telling the supervisor of its progress every `every`
+    seconds (0: never), as a recorder's writer does while it writes its backlog."""
+
+    def teardown(self) -> None:
+        seconds, every = float(self.options.get("seconds", 5.0)), float(self.options.get("every", 0.2))
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            time.sleep(every or 0.1)
+            if every:
+                self.teardown_progress()
+
+
+class SlowStoppingWriter(Writer):
+    """The recorder's writer as a loaded host runs its stop: each zarr write of its teardown
+    takes `write_s` seconds (the CPU it waits for), so what it holds takes longer to write than
+    its stop grace, while it makes progress all along."""
+
+    def teardown(self) -> None:
+        self._stopping = True
+        super().teardown()
+
+    def _wrote(self) -> None:
+        super()._wrote()
+        if getattr(self, "_stopping", False):
+            time.sleep(float(self.options.get("write_s", 1.0)))

@@ -238,3 +238,32 @@ def _spin(seconds: float) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         pass
+
+
+def _stop_slow(port, seconds: float, every: float, grace: float, limit: float | None):
+    """Run a SlowTeardown briefly; (its report, how long the stop took, its exit code)."""
+    spec = ProcessSpec("slow", "tests.procs:SlowTeardown", {"seconds": seconds, "every": every},
+                       stop_grace=grace, stop_limit=limit)
+    sup = Supervisor(_cfg(port), [spec])
+    began = time.monotonic()
+    report = sup.run(duration=1.0)
+    return report, time.monotonic() - began - report.elapsed, sup.processes["slow"].exitcode
+
+
+def test_a_stop_waits_for_a_teardown_that_still_makes_progress(port):
+    """A writer on a loaded host may need minutes to write what it holds: killed at the end
+    of its grace, that data was lost (`writer-state did not stop within 15 s and was killed`)."""
+    report, _, code = _stop_slow(port, seconds=7.0, every=0.2, grace=3.0, limit=60.0)
+    assert report.ok and code == 0, report.failures
+
+
+def test_a_teardown_without_progress_is_killed_after_its_grace(port):
+    report, stop_took, code = _stop_slow(port, seconds=60.0, every=0.0, grace=2.0, limit=60.0)
+    assert [f.reason for f in report.failures] == ["did not stop within 2 s and was killed"]
+    assert code == -signal.SIGKILL and stop_took < 30.0
+
+
+def test_a_teardown_that_progresses_forever_is_killed_at_its_stop_limit(port):
+    report, stop_took, code = _stop_slow(port, seconds=120.0, every=0.2, grace=2.0, limit=5.0)
+    assert [f.reason for f in report.failures] == ["was still stopping after 5 s (its stop limit) and was killed"]
+    assert code == -signal.SIGKILL and stop_took < 40.0

@@ -15,3 +15,4 @@ fsync: true            # flushed data reaches the disk before the next flush
 unattended_outcome: success   # outcome of episodes recorded with episodes=N
 settle_time: 1.0       # s, before the first unattended episode; [0, 60]
 close_timeout: 10.0    # s a closing writer may go without progress before the recorder gives up on it; (0, 600]
+stop_limit: 600.0      # s the longest a stop waits for writers that still write what they hold; [close_timeout, 3600]

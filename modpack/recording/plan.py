@@ -79,14 +79,16 @@ def recorder_specs(cfg, streams: list[StreamSpec] | None = None, dataset: str | 
     task's); `sim_split`, `success_hold`: see recording.sim_episodes.SimEpisodes."""
     streams = recorded_streams(cfg) if streams is None else streams
     assignment = writer_assignment(streams, cfg.record.camera_writers)
-    # an episode open at shutdown is closed first: each gets the recorder's patience and more
+    # an episode open at shutdown is closed first: each gets the recorder's patience and more,
+    # renewed while it still writes (a loaded host's backlog), up to record.stop_limit
     grace = float(cfg.record.close_timeout) + 5.0
-    specs = [ProcessSpec(name, WRITER_TARGET, {"streams": [[s.name, s.message] for s in specs]}, stop_grace=grace)
+    stopping = {"stop_grace": grace, "stop_limit": max(grace, float(cfg.record.stop_limit))}
+    specs = [ProcessSpec(name, WRITER_TARGET, {"streams": [[s.name, s.message] for s in specs]}, **stopping)
              for name, specs in assignment.items()]
     from modpack.recording.sim_episodes import SimEpisodes
 
     specs.append(ProcessSpec("recorder", RECORDER_TARGET, {
         "writers": list(assignment), "streams": [s.name for s in streams],
         "sim_resets": SimEpisodes.wanted(cfg), "dataset": dataset, "sim_split": sim_split,
-        "success_hold": success_hold}, stop_grace=grace))
+        "success_hold": success_hold}, **stopping))
     return specs

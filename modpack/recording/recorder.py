@@ -296,8 +296,12 @@ class Recorder(LoopProcess):
             return
         if self.state == "recording":
             self._stop(time.monotonic(), None, "stopped")
+        heard = dict(self.writer_heard)
         while not (self._writers_closed() or self._writers_silent(time.monotonic())):
             self._send_event()
+            if self.writer_heard != heard:  # a writer got on with it: the supervisor waits for us too
+                heard = dict(self.writer_heard)
+                self.teardown_progress()
             time.sleep(0.05)
         self._finalize()
         self._publish_status(time.monotonic())

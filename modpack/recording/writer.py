@@ -104,6 +104,7 @@ class Writer(LoopProcess):
 
     def _wrote(self) -> None:
         self.writes += 1
+        self.teardown_progress()  # stopping with a backlog: the supervisor waits while it gets written
 
     def _drain(self, now: float) -> None:
         for stream, box in self.inbox.items():
@@ -179,11 +180,12 @@ class Writer(LoopProcess):
         return f"{self.state} {self.episode}: {rows} rows" + (f"; error: {self.error}" if self.error else "")
 
     def teardown(self) -> None:
-        """Stopped mid-episode (Ctrl-C, another process failed): everything received is written."""
-        if hasattr(self, "_stop_reports"):
-            self._stop_reports.set()
+        """Stopped mid-episode (Ctrl-C, another process failed): everything received is written.
+        The status reports go on meanwhile: the recorder waits for a writer it hears progress from."""
         if self.episode is not None:
             if self.state in ("open", "closing"):
                 self._drain(time.monotonic())
             self._close()
             time.sleep(0.1)  # let the closing report leave
+        if hasattr(self, "_stop_reports"):
+            self._stop_reports.set()

@@ -31,6 +31,8 @@ OTHER_STALL_BUDGET = 1.0  # s a process that is no control loop may go without a
 BACKGROUND_STALL_BUDGET = 10.0  # s for bulk background work (a writer's flush or close blocks on the disk)
 READY = b"ready"  # what a worker sends the supervisor when its setup is done
 SETUP = b"setup"  # what the supervisor sends a worker when its turn to set up has come
+STOPPING = b"stopping"  # what a worker sends while its teardown still makes progress: it extends its stop grace
+STOPPING_PERIOD = 0.5  # s, the most often a teardown tells the supervisor it still makes progress
 BACKGROUND_NICE = 0  # nice of background work (SCHED_BATCH alone: a fair share, but no preempting a loop on wake-up)
 ORPHAN_GRACE = 20.0  # s an orphaned worker gets for its teardown (torque off, files closed) before it exits
 
@@ -68,6 +70,8 @@ class LoopProcess:
         self.options = dict(options or {})  # per-process settings chosen by the supervisor
         self.rate_hz: float = 100.0
         self.realtime_requests: Realtime | None = None  # set by the worker for realtime loops
+        self._stopping_conn = None  # the supervisor's pipe, set by the worker for the teardown only
+        self._stopping_sent = float("-inf")
 
     def stall_budget(self) -> float:
         """How long (s) this loop may stall between two ticks before the summary shows it
@@ -96,6 +100,20 @@ class LoopProcess:
     def status(self) -> str:
         """A few words for the dashboard."""
         return "running"
+
+    def teardown_progress(self) -> None:
+        """Call while a long teardown still gets work done (a writer's block written): each call
+        gives the process its stop grace (ProcessSpec.stop_grace) again from now, up to its
+        stop_limit, so a loaded host's slow flush is waited for while a hung one is still
+        killed. Outside the teardown, and at most every STOPPING_PERIOD, it does nothing."""
+        conn, now = self._stopping_conn, time.monotonic()
+        if conn is None or now - self._stopping_sent < STOPPING_PERIOD:
+            return
+        self._stopping_sent = now
+        try:
+            conn.send_bytes(STOPPING)
+        except OSError:  # the supervisor is gone
+            self._stopping_conn = None
 
 
 def import_target(path: str) -> type[LoopProcess]:
@@ -244,6 +262,7 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
         code = 1
     finally:
         if loop is not None:
+            loop._stopping_conn = ready_conn
             try:
                 loop.teardown()
             except Exception as err:

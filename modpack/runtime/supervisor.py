@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+from multiprocessing.connection import wait as wait_for_any
 import os
 import queue
 import re
@@ -22,7 +23,7 @@ from modpack.bus.keys import BRIDGE_STATUS, STATS_PREFIX
 from modpack.runtime.stalls import StallWatch
 from modpack.bus.messages import BridgeStatus, ProcessStats
 from modpack.runtime.ports import free_tcp_port
-from modpack.runtime.process import READY, SETUP, run_worker
+from modpack.runtime.process import READY, SETUP, STOPPING, run_worker
 
 POLL = 0.1  # s between health checks
 STOP_GRACE = 5.0  # s a process gets to stop after SIGTERM before it is killed
@@ -33,7 +34,8 @@ class ProcessSpec:
     name: str  # process name, unique; shown on the dashboard
     target: str  # "package.module:Class" of a LoopProcess subclass
     options: dict = field(default_factory=dict)  # extra settings for that class
-    stop_grace: float = STOP_GRACE  # s it gets to stop after SIGTERM before it is killed (the recorder closes an episode)
+    stop_grace: float = STOP_GRACE  # s it gets to stop after SIGTERM, given again each time its teardown reports progress (LoopProcess.teardown_progress), before it is killed
+    stop_limit: Optional[float] = None  # s the longest its stop may take however it progresses; None: stop_grace
     stop_wave: int = 0  # processes stop in waves, lowest first, each wave gone before the next is told: the bridge 1 (last)
 
 
@@ -237,21 +239,49 @@ class Supervisor:
         spec_of = {spec.name: spec for spec in self.specs}
         for wave in sorted({spec_of[name].stop_wave for name in self.processes}):
             names = [name for name in reversed(list(self.processes)) if spec_of[name].stop_wave == wave]
-            self._stop(names, {name: spec_of[name].stop_grace for name in names})
+            self._stop([spec_of[name] for name in names])
 
-    def _stop(self, names: list[str], grace: dict[str, float]) -> None:
-        """SIGTERM to each of `names` at once, then each gets its grace to exit, else SIGKILL."""
-        for name in names:
-            if self.processes[name].exitcode is None:
-                self.processes[name].terminate()
+    def _stop(self, specs: list[ProcessSpec]) -> None:
+        """SIGTERM to each at once; each then has its stop_grace to exit, renewed whenever its
+        teardown reports progress, up to its stop_limit; else SIGKILL."""
+        for spec in specs:
+            if self.processes[spec.name].exitcode is None:
+                self.processes[spec.name].terminate()
         started = time.monotonic()
-        for name in names:
-            proc = self.processes[name]
-            proc.join(max(0.0, started + grace[name] - time.monotonic()))
-            if proc.exitcode is None:
-                proc.kill()
-                proc.join(1.0)
-                self.failures.append(Failure(name, f"did not stop within {grace[name]:.0f} s and was killed"))
+        deadline = {spec.name: started + spec.stop_grace for spec in specs}
+        limit = {spec.name: started + max(spec.stop_grace, spec.stop_limit or 0.0) for spec in specs}
+        pending = list(specs)
+        while pending:
+            now = time.monotonic()
+            for spec in list(pending):
+                proc = self.processes[spec.name]
+                if self._reported_progress(spec.name):
+                    deadline[spec.name] = min(limit[spec.name], max(deadline[spec.name], now + spec.stop_grace))
+                if proc.exitcode is not None:
+                    pending.remove(spec)
+                elif now >= deadline[spec.name]:
+                    proc.kill()
+                    proc.join(1.0)
+                    pending.remove(spec)
+                    self.failures.append(Failure(spec.name, _kill_reason(spec, now - started, deadline[spec.name] >= limit[spec.name])))
+            if pending and self.on_tick:
+                try:  # the live view goes on: it shows who the stop waits for
+                    self.on_tick(self)
+                except Exception:
+                    pass
+            if pending:
+                wait_for_any([self.processes[s.name].sentinel for s in pending]
+                             + [self.ready[s.name] for s in pending if s.name in self.ready], timeout=POLL)
+
+    def _reported_progress(self, name: str) -> bool:
+        """Whether the process said its teardown still makes progress since the last look."""
+        conn, seen = self.ready.get(name), False
+        try:
+            while conn is not None and conn.poll(0):
+                seen = conn.recv_bytes() == STOPPING or seen
+        except (EOFError, OSError):  # it closed its end: it exits (and nothing is left to wait on)
+            self.ready.pop(name, None)
+        return seen
 
     def _drain_errors(self) -> None:
         while True:
@@ -261,6 +291,14 @@ class Supervisor:
                 return
             if not any(f.process == name and f.reason == reason for f in self.failures):
                 self.failures.append(Failure(name, reason))
+
+
+def _kill_reason(spec: ProcessSpec, waited: float, at_limit: bool) -> str:
+    if waited <= spec.stop_grace + 2 * POLL:
+        return f"did not stop within {spec.stop_grace:.0f} s and was killed"
+    if at_limit:
+        return f"was still stopping after {waited:.0f} s (its stop limit) and was killed"
+    return f"made no progress for {spec.stop_grace:.0f} s while stopping ({waited:.0f} s in) and was killed"
 
 
 def _describe_exit(code: int) -> str:
