@@ -11,6 +11,7 @@ import json
 import time
 
 import numpy as np
+import zarr
 
 from modpack.bus.messages import JointState
 from modpack.config import compose
@@ -69,3 +70,34 @@ def test_a_stream_writer_reports_each_array_it_wrote(tmp_path):
     arrays = len(w.arrays)  # t, seq, recv and one per field
     assert arrays >= 7
     assert len(writes) >= arrays  # each array's block (and each resize) told as it finished
+
+
+def test_a_backlog_is_written_a_chunk_at_a_time(tmp_path):
+    """A writer that fell behind (the CI host: tens of seconds of a 500 Hz stream) wrote its
+    backlog as one block per array: stacking and encoding it took longer than
+    record.close_timeout without a write finishing, and the recorder gave up on a writer
+    that was still writing ('writer-state did not close it', a successful episode uncommitted)."""
+    cfg = compose(["robot=arx5", "task=cloth"])
+    ds = layout.dataset_dir(tmp_path, "cloth")
+    layout.open_dataset(ds, "cloth")
+    ep = layout.create_episode(ds, "episode_000001", {})
+    rows_at_write = []
+    w = StreamWriter(ep, "leader/left_arm", cfg.record, fsync=False, on_write=lambda: rows_at_write.append(w.health.rows))
+
+    def add(first: int, n: int) -> None:
+        for seq in range(first, first + n):
+            w.add(JointState(position=np.full(6, float(seq)), velocity=np.zeros(6), effort=np.zeros(6),
+                             gripper=np.zeros(1), seq=seq), float(seq) * 0.01)
+
+    add(1, 40)
+    w.flush()
+    piece = w.piece_rows
+    assert piece < 1000
+    rows_at_write.clear()
+    add(41, 10 * piece)  # ten flush intervals behind
+    assert w.flush() == 10 * piece
+    assert len(set(rows_at_write)) >= 10, sorted(set(rows_at_write))  # the rows grew piece by piece
+    w.finish()
+    positions = zarr.open_group(str(ep), mode="r")["leader/left_arm"]["position"][:]
+    assert positions.shape[0] == 40 + 10 * piece
+    np.testing.assert_array_equal(positions[:, 0], np.arange(1, 41 + 10 * piece, dtype=float))

@@ -85,6 +85,7 @@ class StreamWriter:
         self.flush_seconds = 0.0  # s of CPU-side wall time spent in flush (capacity figure)
         self.flushes = 0  # flushes that wrote rows
         self.longest_flush = 0.0  # s, the longest of them: a killed writer can lose this much beyond the interval
+        self.piece_rows = 1  # rows written at a time, set with the arrays (_create)
 
     # -- rows in
     def add(self, msg: Message, recv: float) -> None:
@@ -130,9 +131,14 @@ class StreamWriter:
         )
         self.columns = columns
         self.arrays = layout.stream_arrays(self.group)
+        self.piece_rows = chunk_rows  # rows per write of a backlog: about one flush interval's
 
     def flush(self) -> int:
-        """Write the buffered rows; returns how many. Raises StreamWriteError on a write error."""
+        """Write the buffered rows; returns how many. Raises StreamWriteError on a write error.
+        A backlog (a loaded host's writer falls behind) is written a chunk's rows at a time, each
+        piece whole (rows, metadata, fsync) before the next: every zarr write stays as short as
+        a normal flush's, so progress shows at the same pace however long the backlog, and a
+        writer killed mid-backlog keeps every piece before."""
         if not self.pending or self.error is not None:
             return 0
         started = time.perf_counter()
@@ -140,17 +146,8 @@ class StreamWriter:
         try:
             if self.group is None:
                 self._create(rows[0][0], len(rows))
-            block, mismatched = stack(self.columns, rows)
-            n0, n1 = self.health.rows, self.health.rows + len(rows)
-            self._reserve_rows(n1)
-            for name, values in block.items():
-                self.arrays[name][n0:n1] = values
-                self._on_write()
-            self.health.rows = n1
-            self.health.shape_changes += mismatched
-            self.group.attrs.update({"rows": n1})
-            if self.fsync:
-                self._fsync(n0, n1)
+            for i in range(0, len(rows), self.piece_rows):
+                self._write(rows[i:i + self.piece_rows])
         except OSError as err:
             self.error = f"{self.stream}: {err.strerror or err} ({type(err).__name__})"
             raise StreamWriteError(self.error) from None
@@ -163,6 +160,19 @@ class StreamWriter:
             self.flushes += 1
             self.longest_flush = max(self.longest_flush, took)
         return len(rows)
+
+    def _write(self, rows: list[tuple[Message, float]]) -> None:
+        block, mismatched = stack(self.columns, rows)
+        n0, n1 = self.health.rows, self.health.rows + len(rows)
+        self._reserve_rows(n1)
+        for name, values in block.items():
+            self.arrays[name][n0:n1] = values
+            self._on_write()
+        self.health.rows = n1
+        self.health.shape_changes += mismatched
+        self.group.attrs.update({"rows": n1})
+        if self.fsync:
+            self._fsync(n0, n1)
 
     def _reserve_rows(self, n: int) -> None:
         """Grow the arrays a shard ahead of the rows, not at every flush: a resize rewrites each
