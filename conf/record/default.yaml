@@ -15,4 +15,6 @@ fsync: true            # flushed data reaches the disk before the next flush
 unattended_outcome: success   # outcome of episodes recorded with episodes=N
 settle_time: 1.0       # s, before the first unattended episode; [0, 60]
 close_timeout: 10.0    # s a closing writer may go without progress before the recorder gives up on it; (0, 600]
+stop_on_success: true  # in sim, an unattended episode ends once the task's success check holds success_hold s
+success_hold: 2.0      # s; [0, 60]
 stop_limit: 600.0      # s the longest a stop waits for writers that still write what they hold; [close_timeout, 3600]

@@ -112,7 +112,8 @@ def register(app: typer.Typer) -> None:
             RobotModel(cfg.robot)
             registry.followers.get(cfg.robot.bridge.backend)
             specs = plan_teleop(cfg)
-            recording = recorder_specs(cfg)
+            hold = float(cfg.record.success_hold) if cfg.record.stop_on_success else None
+            recording = recorder_specs(cfg, success_hold=hold)
         except (UnknownName, RobotModelError, MissingDevice) as err:
             raise fail(str(err)) from None
         dataset = layout.dataset_dir(cfg.record.root, cfg.task.name)
