@@ -72,7 +72,7 @@ def test_a_stream_writer_reports_each_array_it_wrote(tmp_path):
     assert len(writes) >= arrays  # each array's block (and each resize) told as it finished
 
 
-def test_a_backlog_is_written_a_chunk_at_a_time(tmp_path):
+def test_a_backlog_is_written_a_shard_at_a_time(tmp_path):
     """A writer that fell behind (the CI host: tens of seconds of a 500 Hz stream) wrote its
     backlog as one block per array: stacking and encoding it took longer than
     record.close_timeout without a write finishing, and the recorder gave up on a writer

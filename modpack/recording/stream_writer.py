@@ -131,12 +131,13 @@ class StreamWriter:
         )
         self.columns = columns
         self.arrays = layout.stream_arrays(self.group)
-        self.piece_rows = chunk_rows  # rows per write of a backlog: about one flush interval's
+        # a backlog is written a shard at a time (zarr rewrites a whole shard to add to it)
+        self.piece_rows = max(a.shards[0] if a.shards else a.chunks[0] for a in self.arrays.values())
 
     def flush(self) -> int:
         """Write the buffered rows; returns how many. Raises StreamWriteError on a write error.
-        A backlog (a loaded host's writer falls behind) is written a chunk's rows at a time, each
-        piece whole (rows, metadata, fsync) before the next: every zarr write stays as short as
+        A backlog (a loaded host's writer falls behind) is written a shard at a time, each piece
+        whole (rows, metadata, fsync) before the next: every zarr write stays about as short as
         a normal flush's, so progress shows at the same pace however long the backlog, and a
         writer killed mid-backlog keeps every piece before."""
         if not self.pending or self.error is not None:
@@ -146,8 +147,11 @@ class StreamWriter:
         try:
             if self.group is None:
                 self._create(rows[0][0], len(rows))
-            for i in range(0, len(rows), self.piece_rows):
-                self._write(rows[i:i + self.piece_rows])
+            i = 0
+            while i < len(rows):  # pieces end on shard boundaries: no shard is rewritten for a piece
+                end = min(len(rows), i + self.piece_rows - (self.health.rows % self.piece_rows))
+                self._write(rows[i:end])
+                i = end
         except OSError as err:
             self.error = f"{self.stream}: {err.strerror or err} ({type(err).__name__})"
             raise StreamWriteError(self.error) from None
