@@ -162,3 +162,29 @@ def test_inbox_keeps_the_latest_in_order_and_measures_rate():
     assert inbox.rate(now=119 / 60) == pytest.approx(60, abs=1.5)
     # A new connection (page reloaded) may start its count again.
     assert inbox.put(parse_pose(_msg(seq=0), arrival=2.1, connection=7))
+
+
+def test_an_odometry_jump_re_references_so_the_base_is_not_driven_back():
+    """A simulated world's reset put the robot home while the base module still mapped the
+    phone to the old odometry: the base drove 0.6 m back to where the last episode ended,
+    into the next episode's basket. A base pose that moves faster than a base can now drops
+    the reference; the next is taken at the new pose."""
+    tr = tracking.OperatorTracker(GEOMETRY, timeout=0.1)
+    base, stamp = np.array([-0.03, 0.59, 1.3]), 10.0
+    for i in range(30):  # the operator stands; the base is where the last episode left it
+        out = tr.update(i / 60, sample(i / 60, 0.0, seq=i), base, stamp + i / 60)
+    np.testing.assert_allclose(out.target, base)
+    home = np.zeros(3)
+    for i in range(30, 60):  # the reset: the odometry shows home from one state to the next
+        out = tr.update(i / 60, sample(i / 60, 0.0, seq=i), home, stamp + i / 60)
+        np.testing.assert_allclose(out.target, home, atol=1e-9)
+    assert tr.odometry_jumps == 1 and tr.references == 2
+
+
+@given(step=st.floats(0.0, 0.049), dt=st.floats(1e-4, 0.1), turn=st.floats(0.0, 0.099))
+@settings(max_examples=60, deadline=None)
+def test_a_base_that_drives_or_reports_in_batches_is_no_odometry_jump(step, dt, turn):
+    tr = tracking.OperatorTracker(GEOMETRY, timeout=0.1)
+    tr.update(0.0, sample(0.0, 0.0), np.zeros(3), 1.0)
+    tr.update(0.01, sample(0.01, 0.0, seq=1), np.array([step, 0.0, turn]), 1.0 + dt)
+    assert tr.odometry_jumps == 0 and tr.references == 1

@@ -145,7 +145,7 @@ class BaseModule(Module):
                 self.cmd_pub.put(BaseCommand(x=x, y=y, yaw=yaw))
             return
         self._skipped = False
-        out = self.tracker.update(now, sample, base_pose)
+        out = self.tracker.update(now, sample, base_pose, None if base is None else float(base.stamp))
         if out.target is not None and np.all(np.isfinite(out.target)):
             x, y, yaw = (float(v) for v in out.target)
             self.cmd_pub.put(BaseCommand(x=x, y=y, yaw=yaw))
