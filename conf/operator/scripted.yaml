@@ -13,3 +13,5 @@ scripted:
   head_amplitude: 0.3
   head_period: 6.0
   seed: 0
+  expert: true          # with task=cloth/box and modules=[arms,base,head] in sim: the task's expert
+  expert_rate_hz: 50.0

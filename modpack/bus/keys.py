@@ -29,5 +29,14 @@ BRIDGE_STATUS = "bridge/status"
 STATS_PREFIX = "@stats"
 ALIVE_PREFIX = "@alive"
 
+# What the expert operator (operator=scripted with a task) wants its devices at; the device
+# emulators (leader arms, scripted phone, scripted headset) follow them, never the robot.
+def operator_hand_stream(arm: str) -> str:
+    return f"operator/hand/{arm}"
+
+
+OPERATOR_WALK = "operator/walk"
+OPERATOR_HEAD = "operator/head"
+
 SIM_STATE = "sim/state"
 SIM_RESET = "sim/reset"

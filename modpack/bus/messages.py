@@ -44,6 +44,15 @@ class BaseState(Message):
 
 
 @message
+class PoseTarget(Message):
+    """A pose the expert operator wants a device at: position (m) and orientation (unit
+    quaternion w, x, y, z), in the frame its stream names (operator/head: the robot's base)."""
+
+    position: np.ndarray
+    quaternion: np.ndarray
+
+
+@message
 class Wrench(Message):
     """End-effector wrench measured by the follower, in the group's root frame: force (N), torque (N m)."""
 

@@ -273,6 +273,11 @@ class ScriptedOperatorConfig:
     head_amplitude: float = 0.3  # rad, amplitude of the scripted head turn; [0, 1.5]
     head_period: float = 6.0  # s, period of the head turn; (0, 120]
     seed: int = 0  # random seed of the script; >= 0
+    # With a simulated task whose class names an expert plan, and the device modules that plan
+    # moves enabled (cloth: arms, base, head), the scripted operator is that task's expert: it
+    # moves the emulated devices to solve the task. false: always the sweeps above.
+    expert: bool = True
+    expert_rate_hz: float = 50.0  # Hz, rate the expert sends device targets at; [1, 500]
 
 
 @dataclass

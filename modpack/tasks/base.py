@@ -74,6 +74,9 @@ class SimTask(ABC):
     #: scenario -> demonstrations and -> rollouts, as in the paper's appendix tables
     demo_split: ClassVar[dict[Scenario, int]]
     rollout_split: ClassVar[dict[Scenario, int]]
+    #: the task's expert plan for operator=scripted ("package.module:Class" of an
+    #: operators.expert_plan.ExpertPlan), or None where the task has none
+    expert: ClassVar[str | None] = None
 
     def __init__(self, task_cfg):
         self.cfg = task_cfg

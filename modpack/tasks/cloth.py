@@ -44,6 +44,7 @@ class ClothParams:
 class ClothTask(SimTask):
     name = "cloth"
     Params = ClothParams
+    expert = "modpack.tasks.cloth_expert:ClothExpert"
     # Paper, appendix table "Demonstration and rollout splits across task configurations".
     demo_split = {scenario(cloth="pink", basket="left"): 33, scenario(cloth="blue", basket="left"): 31,
                   scenario(cloth="pink", basket="right"): 28, scenario(cloth="blue", basket="right"): 33}

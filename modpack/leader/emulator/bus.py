@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import pinocchio as pin
@@ -98,6 +98,9 @@ class EmulatedArm:
             self.gripper_servo = EmulatedServo(motors.gripper.bus_id, catalog[motors.gripper.servo])
             self.servos[motors.gripper.bus_id] = self.gripper_servo
         self.script = script or HandScript()
+        # the expert operator's hand (when set): a callable -> (leader joint target rad, trigger
+        # squeeze rad), or None for no hand on the arm; used when the script is off
+        self.follow: Optional[Callable[[], Optional[tuple[np.ndarray, float]]]] = None
         self.faults = FaultPlan()
         self.parser = p.PacketParser()
         self.t = start_time
@@ -149,6 +152,21 @@ class EmulatedArm:
             self.hand_started = True
             self.t0 = self.t
 
+    def _follow_target(self) -> None:
+        """The hand takes the expert's latest target: the tip pose of that posture, held by the
+        hand spring (and the posture spring), and the trigger squeezed as the expert asks."""
+        target = self.follow()
+        if target is None:
+            return
+        q, squeeze = target
+        q = np.clip(np.asarray(q, float), self.body.lower, self.body.upper)
+        if self.body.hand.posture is not None and np.array_equal(q, self.body.hand.posture):
+            self.grip_squeeze = float(squeeze)
+            return  # the same target: the arm may rest (ArmBody.step skips a step that changes nothing)
+        self.body.hand.posture = q
+        self.body.hand.target = self.body.tip_pose(q)
+        self.grip_squeeze = float(squeeze)
+
     def advance(self, now: float) -> None:
         """Integrate the physics up to `now` (s, same clock as start_time)."""
         behind = now - self.t
@@ -165,6 +183,9 @@ class EmulatedArm:
             if self.script.enabled and self.t >= self._next_target:
                 self._next_target = self.t + self.TARGET_PERIOD
                 self.body.hand.target = self._script_target(self.t)
+            elif self.follow is not None and self.t >= self._next_target:
+                self._next_target = self.t + self.TARGET_PERIOD
+                self._follow_target()
             tau, damping = modes.drive(self.PHYSICS_DT)
             self.body.step(tau, self.PHYSICS_DT, damping)
         if stepped:

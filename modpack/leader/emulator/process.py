@@ -42,6 +42,10 @@ class EmulatorOptions:
     fast_sync_read: bool = True  # the emulated firmware answers Fast Sync Read (False: firmware too old for it)
     slice_us: Optional[int] = None  # us, scheduler slice the emulator asks for, as the loop it answers does (realtime.cpu_slice_us)
     wait_for_quiet_bus: bool = True  # False: the physics never waits for the bus (a reference: what the waiting costs)
+    # the expert operator's hand (bus.follow): {"bus": child bus settings, "arms": {arm: {"stream": key,
+    # "sign": [...], "offset": [...] (follower joint = sign * leader joint + offset), "gripper": [lower m,
+    # upper m, trigger travel rad]}}}; empty: no expert
+    follow: dict = field(default_factory=dict)
 
 
 QUIET_S = 0.0002  # s without an instruction before the physics runs (a tick's reads and writes come closer)
@@ -140,6 +144,9 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
         fds[master] = name
         hung[master] = now  # no client yet: the master reads EIO until one opens the port
         ports[name] = path
+    follow = _follow(options.follow)
+    for name, arm in arms.items():
+        _attach_hand(arm, follow, options.follow.get("arms", {}).get(name))
     for arm in arms.values():  # the time building them took, integrated before a client can ask
         arm.advance(time.monotonic())
     control_out.write(json.dumps({"ports": ports, "pid": os.getpid()}) + "\n")
@@ -230,6 +237,7 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
                     if request.get("cmd") == "reset":  # power-cycle every arm: fresh servos and pose
                         for k, name in enumerate(options.arms):
                             arms[name] = build(k, name, time.monotonic())
+                            _attach_hand(arms[name], follow, options.follow.get("arms", {}).get(name))
                         for arm in arms.values():
                             arm.advance(time.monotonic())
                         reply = {"ok": True}
@@ -277,6 +285,43 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
                 os.close(fd)
             except OSError:
                 pass
+        if follow is not None:
+            follow.close()
+
+
+def _follow(spec: dict):
+    """The bus connection the expert's hand targets come over (None without an expert)."""
+    if not spec:
+        return None
+    from modpack.bus.follow import Follow
+    from modpack.bus.messages import JointCommand
+
+    return Follow(spec["bus"], "leader-emulator", {a["stream"]: JointCommand for a in spec["arms"].values()})
+
+
+def _attach_hand(arm, follow, spec: Optional[dict]) -> None:
+    """The expert's hand on `arm`: follower joint targets mapped to leader joints, the follower
+    gripper opening to a trigger squeeze (the arms module's mapping, run backwards)."""
+    if follow is None or spec is None:
+        return
+    import numpy as np
+
+    sign, offset = np.asarray(spec["sign"], float), np.asarray(spec["offset"], float)
+    lower, upper, travel = (float(v) for v in spec["gripper"])
+    stream = spec["stream"]
+    hold = arm.body.q.copy()  # before the expert's first target the hand holds the arm where it starts
+
+    def target():
+        msg = follow.latest(stream)
+        if msg is None:
+            return hold, 0.0
+        q = sign * (np.asarray(msg.position, float) - offset)
+        squeeze = 0.0
+        if len(msg.gripper) and upper > lower:
+            squeeze = travel * min(1.0, max(0.0, (upper - float(msg.gripper[0])) / (upper - lower)))
+        return q, squeeze
+
+    arm.follow = target
 
 
 def _control(arms, request: dict, stop: dict) -> dict:

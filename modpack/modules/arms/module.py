@@ -6,7 +6,7 @@ currents, the joint mapping to the follower (`mapping.py`), and `cmd/<arm>`. Bef
 follower obeys, the leader must be close to it (`engage.py`), then the follower ramps over
 `ramp_time`. With leader_arm.backend=sim the module starts the Protocol 2.0 emulator itself
 and talks to it through the same driver; with operator=scripted the emulator's scripted hand
-moves the leaders. A servo alert or a lost bus stops the run with the reason; torque goes off
+moves the leaders (with the expert operator, to the targets the expert sends). A servo alert or a lost bus stops the run with the reason; torque goes off
 on every exit path (teardown closes every driver).
 """
 
@@ -84,7 +84,10 @@ class ArmsModule(Module):
         if backend == "sim":
             from modpack.leader.emulator import EmulatorProcess
 
-            self.emulator = EmulatorProcess(arms_setup.emulator_options(cfg, self.motors, self.arms, self.mappings))
+            from modpack.bus.follow import child_settings
+
+            expert = child_settings(self.bus) if self.options.get("expert") else None
+            self.emulator = EmulatorProcess(arms_setup.emulator_options(cfg, self.motors, self.arms, self.mappings, expert))
             ports = dict(self.emulator.ports)
             # the emulator is a process competing for the CPU with everything else on this machine
             # (at start-up, with every module importing at once, it can be starved for tens of ms):

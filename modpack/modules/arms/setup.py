@@ -157,16 +157,27 @@ def follower_home(cfg, arm: str) -> np.ndarray:
     return np.asarray(cfg.robot.groups[arm].home, float).clip(group.lower, group.upper)
 
 
-def emulator_options(cfg, motors: LeaderMotors, arms: list[str], mappings: dict[str, ArmMapping]):
+def emulator_options(cfg, motors: LeaderMotors, arms: list[str], mappings: dict[str, ArmMapping],
+                     expert_bus: Optional[dict] = None):
     """The emulator for leader.backend=sim: leaders start at the follower's home pose (where
     an operator would put them), with the scripted hand on when operator=scripted. The hand
     holds them there until the module tracks, as an operator waits for the robot to engage:
     a sweep that started with the emulator had moved a leader 0.45 rad away by the time a
-    slow start-up got to engage (limit 0.35 rad), and the run was refused."""
+    slow start-up got to engage (limit 0.35 rad), and the run was refused. With `expert_bus`
+    (child bus settings: the expert operator runs) the hand follows the expert's targets on
+    operator/hand/<arm> instead of sweeping."""
+    from modpack.bus import keys
     from modpack.leader.emulator import EmulatorOptions
 
     a = cfg.modules.arms
-    scripted = cfg.operator.kind == "scripted" and cfg.operator.scripted is not None
+    scripted = cfg.operator.kind == "scripted" and cfg.operator.scripted is not None and expert_bus is None
+    follow = {}
+    if expert_bus is not None:
+        follow = {"bus": expert_bus, "arms": {arm: {
+            "stream": keys.operator_hand_stream(arm), "sign": [float(v) for v in mappings[arm].follower_sign],
+            "offset": [float(v) for v in mappings[arm].follower_offset],
+            "gripper": [float(mappings[arm].gripper_lower), float(mappings[arm].gripper_upper), _trigger_travel(a, mappings[arm])]}
+            for arm in arms}}
     q0 = {arm: mappings[arm].leader_from_follower(follower_home(cfg, arm)).tolist() for arm in arms}
     mounting = {arm: {"direction": [int(x) for x in mappings[arm].direction],
                       "offset": [float(x) for x in mappings[arm].zero_offset], "turns": [0] * motors.dof}
@@ -177,7 +188,14 @@ def emulator_options(cfg, motors: LeaderMotors, arms: list[str], mappings: dict[
         hand_amplitude=float(s.arm_amplitude) if scripted else 0.0, hand_period=float(s.arm_period) if scripted else 4.0,
         hand_waits=scripted,  # the scripted operator moves once the arms track (module.py starts it)
         hand_stiffness=float(a.sim_hand_stiffness), seed=int(s.seed) if scripted else 0, mounting=mounting,
-        friction_scale=float(a.sim_friction_scale), slice_us=_slice_us(cfg))
+        friction_scale=float(a.sim_friction_scale), slice_us=_slice_us(cfg), follow=follow)
+
+
+def _trigger_travel(acfg, m: ArmMapping) -> float:
+    """rad from the trigger's open to its closed angle: the calibration's, else gripper_travel."""
+    if m.gripper_open is not None and m.gripper_closed is not None:
+        return float(m.gripper_closed - m.gripper_open)
+    return float(acfg.gripper_travel)
 
 
 def _slice_us(cfg):

@@ -122,8 +122,10 @@ class BaseModule(Module):
 
         if self.scripted:
             local = f"wss://127.0.0.1:{int(mcfg.port)}/ws"
-            spec = scripted_phone.build_spec(cfg, self.loaded.geometry, local, str(cert.certfile),
-                                             self.pairing.token, "walk")
+            from modpack.bus.follow import child_settings
+
+            spec = scripted_phone.build_spec(cfg, self.loaded.geometry, local, str(cert.certfile), self.pairing.token,
+                                             "walk", child_settings(self.bus) if self.options.get("expert") else None)
             self._phone_log = tempfile.TemporaryFile()
             self.phone = scripted_phone.launch(spec, self._phone_log)
 

@@ -23,6 +23,7 @@ from urllib.parse import urlencode
 
 import numpy as np
 
+from modpack.bus import keys
 from modpack.modules.base import walk as walks
 from modpack.modules.base.frames import PhoneGeometry, phone_pose, upright
 
@@ -33,11 +34,13 @@ RECONNECT_DELAY = 0.25  # s
 FOLLOW_MARGIN = 0.8  # the scripted walk stays within this fraction of the base's speed limits
 
 
-def build_spec(cfg, geometry: PhoneGeometry, url: str, cafile: str, token: str, mode: str) -> dict:
+def build_spec(cfg, geometry: PhoneGeometry, url: str, cafile: str, token: str, mode: str,
+               expert_bus: dict | None = None) -> dict:
     """What the scripted phone needs, from the composed config and the geometry the module
     uses. The simulated operator wears the phone like the real one (same p_d and R_m); its
     true p_u is modules.base.scripted.operator_offset, or the module's p_u when that is null.
-    The walk is kept within the base's limits so the base can follow it."""
+    The walk is kept within the base's limits so the base can follow it. With `expert_bus`
+    (child bus settings) the operator walks where the expert operator says (operator/walk)."""
     mcfg, script = cfg.modules.base, cfg.modules.base.scripted
     op = cfg.operator.scripted
     side = float(op.base_side) if op is not None else 0.5
@@ -60,6 +63,7 @@ def build_spec(cfg, geometry: PhoneGeometry, url: str, cafile: str, token: str, 
         "acceleration": acceleration, "turn_rate": turn_rate, "turn_acceleration": turn_acceleration,
         "stand": float(script.stand), "corner_pause": float(script.corner_pause), "noise": float(script.noise), "calibration_turn": float(script.calibration_turn),
         "rate_hz": float(script.rate_hz), "seed": int(op.seed) if op is not None else 0,
+        "follow": {"bus": expert_bus, "stream": keys.OPERATOR_WALK} if expert_bus is not None else None,
     }
 
 
@@ -96,11 +100,31 @@ class ScriptedPhone:
         self.t0 = time.monotonic()
         self.parent = int(spec.get("parent_pid", os.getppid()))
         self.ssl = ssl.create_default_context(cafile=spec["cafile"]) if spec.get("cafile") else None
+        self.follow = None  # the expert's walk targets (opened in run(), with spec["follow"])
+        self._first: tuple[float, float, float] | None = None  # the expert's first target
 
     def operator_at(self, now: float):
+        if self.spec.get("follow"):
+            return self.followed()
         t = 0.0 if self.started_at is None else now - self.started_at
         x, y, yaw = self.walk.pose(t)
         return upright(x, y, yaw)
+
+    def followed(self):
+        """The operator where the expert wants the robot: the walk start moved by the expert's
+        target relative to its first one (x, y, yaw in the robot's odometry frame), as a person
+        walks the way they want the robot to go; the base module maps it back."""
+        start = self.spec["start_pose"]
+        msg = None if self.follow is None else self.follow.latest(self.spec["follow"]["stream"])
+        if msg is None:
+            return upright(*start)
+        if self._first is None:
+            self._first = (msg.x, msg.y, msg.yaw)
+        x0, y0, yaw0 = self._first
+        c, s = np.cos(yaw0), np.sin(yaw0)
+        fwd, left = c * (msg.x - x0) + s * (msg.y - y0), -s * (msg.x - x0) + c * (msg.y - y0)
+        cs, ss = np.cos(start[2]), np.sin(start[2])
+        return upright(start[0] + cs * fwd - ss * left, start[1] + ss * fwd + cs * left, start[2] + (msg.yaw - yaw0))
 
     def pose_message(self, now: float) -> dict:
         p_xr, q_xr = phone_pose(self.operator_at(now), self.geometry)
@@ -142,6 +166,12 @@ class ScriptedPhone:
 
     async def run(self) -> None:
         import websockets
+
+        if self.spec.get("follow") and self.follow is None:
+            from modpack.bus.follow import Follow
+            from modpack.bus.messages import BaseCommand
+
+            self.follow = Follow(self.spec["follow"]["bus"], "scripted-phone", {self.spec["follow"]["stream"]: BaseCommand})
 
         refusals = 0
         while self.parent_alive():

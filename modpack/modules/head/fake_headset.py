@@ -10,7 +10,8 @@
 
 The head pose comes from a *source*: a callable `now -> 4x4` in avp-stream's frames, e.g.
 `ScriptedHead` (a scripted operator whose body follows the robot's base command) or
-`RecordedHead` (a Tracking Streamer `tracking.jsonl` replayed). The real client
+`RecordedHead` (a Tracking Streamer `tracking.jsonl` replayed) or `FollowedHead` (the expert
+operator's head targets, from the bus). The real client
 (`headset.py`, or avp-stream's own VisionProStreamer) connects to it over real gRPC.
 
 `run_scripted_headset` is the entry point of the child process the head module starts
@@ -320,6 +321,44 @@ class ScriptedHead:
         return headset_pose_for(T_W_c, self.B, self.T_H_W).homogeneous
 
 
+class FollowedHead:
+    """The expert operator's head, in avp-stream's frames: the body stands where the robot's
+    base is (as for ScriptedHead) and the head is where the expert wants the head camera,
+    `target()` -> 4x4 camera pose in the robot's base frame (None before the expert's first:
+    the camera at home, T_b_c0). The head mapping then asks the neck for that camera pose."""
+
+    def __init__(self, basis: np.ndarray, T_b_c0: np.ndarray, body: Callable[[], Optional[tuple[float, float, float]]],
+                 target: Callable[[], Optional[np.ndarray]], T_H_W: np.ndarray | None = None):
+        self.B = np.asarray(basis, float)
+        self.T_b_c0 = pin.SE3(np.asarray(T_b_c0, float))
+        self.body, self.target = body, target
+        self.T_H_W = pin.SE3(Rotation.from_euler("z", -0.4).as_matrix(), np.array([-0.5, 1.5, 0.1])) \
+            if T_H_W is None else pin.SE3(np.asarray(T_H_W, float))
+
+    def __call__(self, now: float) -> np.ndarray:
+        body = self.body()
+        T_W_b = base_pose(*body) if body is not None else pin.SE3.Identity()
+        target = self.target()
+        T_b_c = self.T_b_c0 if target is None else pin.SE3(np.asarray(target, float))
+        return headset_pose_for(T_W_b * T_b_c, self.B, self.T_H_W).homogeneous
+
+
+def followed_target(follow, stream: str) -> Callable[[], Optional[np.ndarray]]:
+    """The latest PoseTarget on `stream` as a 4x4 matrix (None before the first)."""
+
+    def target() -> Optional[np.ndarray]:
+        msg = follow.latest(stream)
+        if msg is None:
+            return None
+        w, x, y, z = (float(v) for v in msg.quaternion)
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
+        T[:3, 3] = np.asarray(msg.position, float)
+        return T
+
+    return target
+
+
 class RecordedHead:
     """A Tracking Streamer recording (`tracking.jsonl`: one JSON object per frame with
     `headMatrix`, 16 numbers column-major in the app's raw frames, and `timestamp` in s),
@@ -378,9 +417,17 @@ def run_scripted_headset(spec: dict, body, stats, ready, stop) -> None:
             valid, x, y, yaw = body[:]
         return (x, y, yaw) if valid else None
 
+    follow = None
     try:
         if spec.get("recording"):
             source: HeadSource = RecordedHead(spec["recording"])
+        elif spec.get("follow"):
+            from modpack.bus.follow import Follow
+            from modpack.bus.messages import PoseTarget
+
+            stream = spec["follow"]["stream"]
+            follow = Follow(spec["follow"]["bus"], "scripted-headset", {stream: PoseTarget})
+            source = FollowedHead(spec["basis"], spec["T_b_c0"], body_pose, followed_target(follow, stream))
         else:
             source = ScriptedHead(spec["basis"], spec["T_b_c0"], spec["amplitude"], spec["period"], body_pose)
         headset = FakeHeadset(spec["host"], source, rate_hz=spec["rate_hz"],
@@ -401,3 +448,5 @@ def run_scripted_headset(spec: dict, body, stats, ready, stop) -> None:
             stop.wait(0.2)
     finally:
         headset.stop()
+        if follow is not None:
+            follow.close()

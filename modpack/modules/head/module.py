@@ -163,6 +163,10 @@ class HeadModule(Module):
             "recording": self.head_cfg.scripted_recording,
             "receive_video": bool(self.head_cfg.scripted_receive_video and self.video_cameras),
         }
+        if self.options.get("expert"):  # the expert operator moves the head (operator/head)
+            from modpack.bus.follow import child_settings
+
+            spec["follow"] = {"bus": child_settings(self.bus), "stream": keys.OPERATOR_HEAD}
         child = ctx.Process(target=run_scripted_headset, name="modpack-scripted-headset",
                             args=(spec, self.body, self.child_stats, ready, self.child_stop), daemon=True)
         child.start()

@@ -1,0 +1,112 @@
+"""The expert operator (operator=scripted with a task that names an expert plan): a simulated
+person who solves the task by moving the operator's devices, never the robot.
+
+It reads privileged task state (the object poses in `sim/state`'s task report) and the
+robot's measured state, runs the task's plan (`modpack.operators.expert_plan`), and sends
+device targets on the bus: `operator/hand/<arm>` (the follower joints the operator's hand
+holds the leader at, and the gripper opening its trigger asks for), `operator/walk` (where the
+operator walks the base to) and `operator/head` (the head camera pose the operator looks
+with). The device emulators follow them: the leader-arm emulator's hand, the scripted phone
+(WebXR websocket) and the scripted headset (gRPC). So every command still comes from the
+arms, base and head modules, through the bus and the bridge, as a person's would.
+
+Each new seed in `sim/state` (the recorder's reset between episodes) restarts the plan.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+
+from modpack.bus import keys
+from modpack.bus.messages import BaseCommand, BaseState, JointCommand, JointState, PoseTarget, SimState
+from modpack.operators.expert_plan import Observation
+from modpack.robots.model import RobotModel
+from modpack.runtime.process import LoopProcess, import_target
+
+
+def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
+class ExpertOperator(LoopProcess):
+    kind = "operator"
+
+    def __init__(self, cfg, bus, name, options=None):
+        super().__init__(cfg, bus, name, options)
+        self.rate_hz = float(cfg.operator.scripted.expert_rate_hz)
+        self.model = RobotModel(cfg.robot)
+        self.plan = import_target(self.options["plan"])(cfg, self.model)
+        self.seed: int | None = None
+        self.objects: dict[str, np.ndarray] = {}
+        self.report_seed: int | None = None
+        self.episodes = 0
+        self.last_success = None
+        self._phase = ""
+
+    def setup(self) -> None:
+        bus = self.bus
+        groups = self.plan.arms + [self.plan.head_group]
+        self.state_subs = {g: bus.subscribe(keys.state_stream(g), JointState) for g in groups}
+        self.base_sub = bus.subscribe(keys.BASE_STATE, BaseState)
+        bus.subscribe(keys.SIM_STATE, SimState, self._on_sim)
+        self.hand_pubs = {g: bus.publisher(keys.operator_hand_stream(g), JointCommand) for g in self.plan.arms}
+        self.walk_pub = bus.publisher(keys.OPERATOR_WALK, BaseCommand)
+        self.head_pub = bus.publisher(keys.OPERATOR_HEAD, PoseTarget)
+
+    def _on_sim(self, msg: SimState) -> None:
+        if not msg.task:
+            return
+        try:
+            report = json.loads(msg.task)
+        except ValueError:
+            return
+        self.objects = {k: np.asarray(v, float) for k, v in report.get("objects", {}).items()}
+        self.report_seed = int(msg.seed)
+        self.last_success = report.get("success")
+
+    def _observe(self, now: float) -> Observation | None:
+        if self.report_seed is None or self.base_sub.latest is None:
+            return None
+        if any(s.latest is None for s in self.state_subs.values()):
+            return None
+        joints = {g: np.asarray(s.latest.position, float) for g, s in self.state_subs.items()}
+        grippers = {g: float(s.latest.gripper[0]) if len(s.latest.gripper) else 0.0 for g, s in self.state_subs.items()}
+        return Observation(now=now, seed=self.report_seed, objects=dict(self.objects), joints=joints,
+                           grippers=grippers, base=np.asarray(self.base_sub.latest.pose, float).copy())
+
+    def step(self, now: float) -> None:
+        obs = self._observe(now)
+        if obs is None:
+            return
+        if obs.seed != self.seed:  # a new episode's world (or the first): plan it afresh
+            self.seed = obs.seed
+            self.episodes += 1
+            self.plan.start(obs)
+        targets = self.plan.step(obs)
+        if self.plan.phase != self._phase:
+            self._phase = self.plan.phase
+            if os.environ.get("MODPACK_EXPERT_LOG"):  # a line per step, for tuning a plan
+                where = {k: np.round(v[:3], 3).tolist() for k, v in obs.objects.items()}
+                print(f"expert: seed {self.seed} +{now - self.plan.episode_started:.1f} s: {self._phase}; "
+                      f"base {np.round(obs.base, 3).tolist()}, {where}, success {self.last_success}",
+                      file=sys.stderr, flush=True)
+        for g, (q, opening) in targets.hands.items():
+            self.hand_pubs[g].put(JointCommand(position=np.asarray(q, float), gripper=np.array([opening])))
+        if targets.walk is not None:
+            x, y, yaw = (float(v) for v in targets.walk)
+            self.walk_pub.put(BaseCommand(x=x, y=y, yaw=yaw))
+        if targets.head is not None:
+            self.head_pub.put(PoseTarget(position=np.asarray(targets.head.translation, float),
+                                         quaternion=quaternion_wxyz(targets.head.rotation)))
+
+    def status(self) -> str:
+        if self.seed is None:
+            return "waiting for the task's state"
+        return f"episode seed {self.seed}: {self.plan.phase}, success {self.last_success}"

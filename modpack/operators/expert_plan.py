@@ -1,0 +1,224 @@
+"""What an expert plan is: from privileged task state and the robot's measured state, the
+targets of the operator's devices (leader arms, walk, head) tick by tick.
+
+A plan is a list of steps. Each step starts from what is observed when it begins (object
+poses, the measured base), sets smooth (minimum-jerk) moves of the device channels, and ends
+once its moves are done and its condition holds. Plans work in the follower's terms: a hand
+target is the follower joint positions the leader must be held at (the leader is a kinematic
+replica), a walk target the base pose the operator walks the robot to, a head target the head
+camera's pose in the base frame.
+
+A task names its plan (`SimTask.expert`, "package.module:Class"); nothing else chooses it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, ClassVar, Optional
+
+import numpy as np
+import pinocchio as pin
+
+from modpack.operators.ik import GroupIK
+from modpack.robots.model import RobotModel
+
+RETURN_TIME = 2.5  # s the hands take to bring the leaders back to the follower after a reset
+
+
+@dataclass
+class Observation:
+    now: float  # s, monotonic
+    seed: int  # the episode's seed (sim/state)
+    objects: dict[str, np.ndarray]  # name -> x, y, z, qw, qx, qy, qz (world), from the task's report
+    joints: dict[str, np.ndarray]  # group -> measured follower joints (rad)
+    grippers: dict[str, float]  # group -> measured opening (m)
+    base: np.ndarray  # measured x, y, yaw of the base (odometry frame)
+
+
+@dataclass
+class Targets:
+    hands: dict[str, tuple[np.ndarray, float]]  # arm -> (follower joints rad, gripper opening m)
+    walk: Optional[np.ndarray]  # x, y, yaw (odometry frame) the operator walks the base to
+    head: Optional[pin.SE3]  # head camera pose in the base frame
+
+
+def min_jerk(s: float) -> float:
+    s = min(1.0, max(0.0, s))
+    return s * s * s * (10 - 15 * s + 6 * s * s)
+
+
+class Channel:
+    """A vector that moves between targets along minimum-jerk segments."""
+
+    def __init__(self, value):
+        self.start = self.end = np.asarray(value, float).copy()
+        self.t0, self.duration = 0.0, 0.0
+
+    def at(self, now: float) -> np.ndarray:
+        if self.duration <= 0:
+            return self.end.copy()
+        return self.start + (self.end - self.start) * min_jerk((now - self.t0) / self.duration)
+
+    def move(self, now: float, to, duration: float) -> None:
+        self.start, self.end = self.at(now), np.asarray(to, float).copy()
+        self.t0, self.duration = now, float(duration)
+
+    def set(self, value) -> None:
+        """Jump there (the device is put there at once)."""
+        self.start = self.end = np.asarray(value, float).copy()
+        self.duration = 0.0
+
+    def done(self, now: float) -> bool:
+        return now >= self.t0 + self.duration
+
+
+@dataclass
+class Step:
+    name: str
+    begin: Callable[["ExpertPlan", Observation], None]  # sets the channels' moves
+    until: Optional[Callable[["ExpertPlan", Observation], bool]] = None  # and then waits for this
+    timeout: float = 10.0  # s the condition may take before the step gives up waiting
+
+
+@dataclass
+class Speeds:
+    """How fast the expert moves its devices (average over a minimum-jerk move)."""
+
+    joint: float = 0.5  # rad/s, the largest joint's
+    walk: float = 0.15  # m/s
+    turn: float = 0.4  # rad/s
+    gripper: float = 0.1  # m/s of opening
+    least: float = 0.4  # s, no move is shorter
+    lead: float = 0.15  # m the walk target keeps at most ahead of the measured base
+    lead_turn: float = 0.3  # rad, and turned at most ahead of it
+
+
+class ExpertPlan:
+    #: the modules whose devices the plan moves (the expert runs only where all are enabled)
+    devices: ClassVar[tuple[str, ...]] = ("arms", "base", "head")
+
+    def __init__(self, cfg, model: Optional[RobotModel] = None):
+        self.cfg = cfg
+        self.model = model or RobotModel(cfg.robot)
+        self.arms = [g for g, gc in cfg.robot.groups.items() if gc.gripper is not None]
+        self.head_group = cfg.robot.head_group
+        self.ik = {g: GroupIK(self.model, g) for g in self.arms + [self.head_group]}
+        self.speeds = Speeds()
+        self.steps: list[Step] = self.build()
+        self.index = 0
+        self.step_started = 0.0
+        self.waiting = False
+        self.failed: str = ""  # why the plan gave up (IK failed, a condition timed out); "" while it goes on
+        self.note: str = ""  # what a step's condition last found wanting (shown when it times out)
+
+    # -- what a task's plan provides
+    def build(self) -> list[Step]:
+        raise NotImplementedError
+
+    # -- the plan's run
+    def start(self, obs: Observation) -> None:
+        """A new episode: every channel where the devices are (the hands ease to the follower's
+        measured pose: the leader arms may still be where the last episode left them)."""
+        previous = getattr(self, "hand", None)
+        self.hand = {g: Channel(obs.joints[g] if previous is None else previous[g].at(obs.now)) for g in self.arms}
+        for g in self.arms:  # a person brings the leaders to the follower's pose, not at once
+            self.hand[g].move(obs.now, obs.joints[g], RETURN_TIME if previous is not None else 0.0)
+        self.grip = {g: Channel([self.open_width(g)]) for g in self.arms}
+        self.walk = Channel(obs.base)
+        self.neck = Channel(obs.joints[self.head_group])
+        self.index, self.failed, self.waiting = 0, "", False
+        self.step_started = obs.now
+        self.episode_started = obs.now
+        self._begin(obs)
+
+    def _begin(self, obs: Observation) -> None:
+        self.step_started = obs.now
+        self.waiting = False
+        if self.index < len(self.steps):
+            try:
+                self.steps[self.index].begin(self, obs)
+            except ValueError as err:  # IKError: the plan cannot go on; the devices hold
+                self.failed = f"{self.steps[self.index].name}: {err}"
+
+    @property
+    def phase(self) -> str:
+        if self.failed:
+            return f"failed ({self.failed})"
+        return self.steps[self.index].name if self.index < len(self.steps) else "done"
+
+    def moving(self, now: float) -> bool:
+        channels = list(self.hand.values()) + list(self.grip.values()) + [self.walk, self.neck]
+        return not all(c.done(now) for c in channels)
+
+    def step(self, obs: Observation) -> Targets:
+        now = obs.now
+        while not self.failed and self.index < len(self.steps):
+            s = self.steps[self.index]
+            if s.until is None and self.moving(now):
+                break
+            if s.until is not None and not s.until(self, obs):  # (it may move the channels on)
+                if now - self.step_started > s.timeout + self._moves_time():
+                    self.failed = f"{s.name}: gave up waiting after {s.timeout:.0f} s" + (f" ({self.note})" if self.note else "")
+                break
+            if self.moving(now):
+                break
+            self.index += 1
+            self._begin(obs)
+        return self.targets(now, obs.base)
+
+    def _moves_time(self) -> float:
+        channels = list(self.hand.values()) + list(self.grip.values()) + [self.walk, self.neck]
+        return max(c.t0 + c.duration for c in channels) - self.step_started
+
+    def targets(self, now: float, base: Optional[np.ndarray] = None) -> Targets:
+        hands = {g: (self.hand[g].at(now), float(self.grip[g].at(now)[0])) for g in self.arms}
+        head = self.ik[self.head_group].fk(self.neck.at(now))
+        walk = self.walk.at(now)
+        if base is not None:  # the operator keeps within a step of the robot (it waits for a slow base)
+            lead = walk - base
+            lead[2] = (lead[2] + np.pi) % (2 * np.pi) - np.pi
+            far = max(np.hypot(lead[0], lead[1]) / self.speeds.lead, abs(lead[2]) / self.speeds.lead_turn, 1.0)
+            walk = base + lead / far
+        return Targets(hands=hands, walk=walk, head=head)
+
+    # -- helpers for plans
+    def open_width(self, arm: str) -> float:
+        return float(self.model.groups[arm].gripper_range[1])
+
+    def joint_time(self, channel: Channel, to) -> float:
+        d = float(np.max(np.abs(np.asarray(to, float) - channel.end))) if len(channel.end) else 0.0
+        return max(self.speeds.least, d / self.speeds.joint)
+
+    def move_arm(self, obs: Observation, arm: str, q, duration: Optional[float] = None) -> float:
+        ch = self.hand[arm]
+        t = self.joint_time(ch, q) if duration is None else duration
+        ch.move(obs.now, q, t)
+        return t
+
+    def move_gripper(self, obs: Observation, arm: str, opening: float) -> float:
+        ch = self.grip[arm]
+        t = max(self.speeds.least, abs(opening - float(ch.end[0])) / self.speeds.gripper)
+        ch.move(obs.now, [opening], t)
+        return t
+
+    def move_neck(self, obs: Observation, q, duration: Optional[float] = None) -> float:
+        t = self.joint_time(self.neck, q) if duration is None else duration
+        self.neck.move(obs.now, q, t)
+        return t
+
+    def walk_to(self, obs: Observation, pose) -> float:
+        pose = np.asarray(pose, float).copy()
+        here = self.walk.end
+        pose[2] = here[2] + (pose[2] - here[2] + np.pi) % (2 * np.pi) - np.pi  # turn the short way
+        d = float(np.hypot(*(pose[:2] - here[:2])))
+        t = max(self.speeds.least, d / self.speeds.walk, abs(pose[2] - here[2]) / self.speeds.turn)
+        self.walk.move(obs.now, pose, t)
+        return t
+
+    @staticmethod
+    def world_to_base(base: np.ndarray, p) -> np.ndarray:
+        """A world point in the base frame (base = x, y, yaw; z unchanged)."""
+        x, y, yaw = base
+        c, s = np.cos(yaw), np.sin(yaw)
+        d = np.asarray(p, float)[:3] - np.array([x, y, 0.0])
+        return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])

@@ -1,0 +1,224 @@
+"""The cloth task's expert plan (`ClothTask.expert`): walk to the counter, look at the cloth,
+pick its centre fold from above with the nearer arm, turn the head to find the basket, walk
+there and drop the cloth in.
+
+Every target is planned from what is observed when its step begins: the cloth's and the
+basket's poses from the task's report (privileged state) and the measured base pose, so the
+base's tracking error (the walk goes through the phone and the base module) does not move the
+grasp. Numbers are for the arx5 (ARX5 X5 arms: a top-down grasp reaches about 0.54 m ahead
+of the shoulder at counter height).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pinocchio as pin
+
+from modpack.operators.expert_plan import ExpertPlan, Observation, Step
+from modpack.operators.ik import IKError
+
+REACH = 0.46  # m ahead of the arm's mount where the fold is grasped (the base walks so)
+GRASP_BELOW = 0.012  # m, fingertips (ee frame) below the fold's centre: the fingers close on its lower part
+PREGRASP_UP = 0.10  # m above the fold the gripper comes down from
+LIFT_UP = 0.12  # m the cloth is lifted (a tool-down ee reaches 0.86 m high at REACH)
+READY = (0.30, 0.95)  # m, ee ahead of the mount and height while walking (tool down)
+DROP_AHEAD = 0.48  # m ahead of the arm's mount the cloth is let go over the basket (the chassis's front is at 0.25)
+DROP_HEIGHT = 0.60  # m, ee height there (the basket's rim is at 0.2)
+AIM_NEAR = 0.04  # m, drop point this much nearer than the basket's centre (the chassis stays clear of it)
+BACK_OFF = 0.30  # m the base backs away from the counter before it turns
+LOOK_DOWN = 0.55  # rad the head pitches down to see the counter and the floor
+LOOK_SIDE = 1.35  # rad the head turns towards the basket's side to find it
+ENGAGE_WAIT = 3.5  # s at the start: the arms module engages and ramps (modules.arms.ramp_time 2 s)
+WALK_TOLERANCE = (0.03, 0.04)  # m, rad the base must settle within before the arm reaches
+SETTLE_TIME = 1.0  # s after a walk ends, and at rest, before the operator corrects what is left of the error
+REST_SPREAD = (0.004, 0.006)  # m, rad: the base moved less than this over SETTLE_TIME: it is at rest
+MAX_CORRECTION = 0.2  # m the corrections may move the walk's goal in all
+
+
+def tool_down(yaw: float) -> np.ndarray:
+    """ee rotation (base frame) with the tool axis (ee x) pointing down and the fingers closing
+    along the horizontal direction `yaw`."""
+    x = np.array([0.0, 0.0, -1.0])
+    y = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    return np.column_stack([x, y, np.cross(x, y)])
+
+
+def yaw_of(quat_wxyz) -> float:
+    w, x, y, z = quat_wxyz
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def wrap(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+class ClothExpert(ExpertPlan):
+    def build(self) -> list[Step]:
+        return [
+            Step("engaging", lambda p, o: None, lambda p, o: o.now - p.episode_started >= ENGAGE_WAIT),
+            Step("looking at the cloth", ClothExpert._look_at_cloth),
+            Step("walking to the counter", ClothExpert._walk_to_counter, ClothExpert._base_settled, timeout=40.0),
+            Step("reaching above the cloth", ClothExpert._pregrasp),
+            Step("coming down on the fold", ClothExpert._descend),
+            Step("closing the gripper", ClothExpert._close),
+            Step("lifting the cloth", ClothExpert._lift),
+            Step("turning the head to find the basket", ClothExpert._look_for_basket),
+            Step("backing off the counter", ClothExpert._back_off, ClothExpert._base_settled, timeout=40.0),
+            Step("walking to the basket", ClothExpert._walk_to_basket, ClothExpert._base_settled, timeout=40.0),
+            Step("holding the cloth over the basket", ClothExpert._over_basket),
+            Step("letting go", ClothExpert._release),
+            Step("stepping back", ClothExpert._retract),
+        ]
+
+    # -- choices
+    def _arm(self, obs: Observation) -> str:
+        """The arm whose mount is nearest the cloth, sideways in the base frame."""
+        cloth = self.world_to_base(obs.base, obs.objects["cloth"][:3])
+        return min(self.arms, key=lambda g: abs(self.model.groups[g].instance.mount.translation[1] - cloth[1]))
+
+    def _mount(self, arm: str) -> np.ndarray:
+        return self.model.groups[arm].instance.mount.translation
+
+    def _solve(self, arm: str, position, yaw: float, seed) -> np.ndarray:
+        """Tool-down IK at `position` (base frame); the closing direction is a line, so yaw and
+        yaw + pi are the same grasp: the one that keeps the wrist's roll inside its limits."""
+        errors = []
+        for candidate in sorted((wrap(yaw), wrap(yaw + np.pi)), key=lambda a: abs(wrap(a - np.pi / 2))):
+            try:
+                return self.ik[arm].solve(pin.SE3(tool_down(candidate), np.asarray(position, float)), seed)
+            except IKError as err:
+                errors.append(err)
+        raise errors[-1]
+
+    def _ready_pose(self, arm: str, seed) -> np.ndarray:
+        m = self._mount(arm)
+        return self._solve(arm, [m[0] + READY[0], m[1], READY[1]], np.pi / 2, seed)
+
+    def _neck(self, yaw: float, pitch: float) -> np.ndarray:
+        """Neck joints that turn the head by `yaw` (left +, the neck's base joint) and pitch it
+        down by `pitch` (its wrist pitch joint) from home."""
+        q = self.model.groups[self.head_group].home.copy()
+        q[0] += yaw
+        q[3] -= pitch  # (the joint pitches the camera up for positive angles)
+        return self.model.groups[self.head_group].clamp(q)
+
+    # -- steps
+    def _look_at_cloth(self, obs: Observation) -> None:
+        self.active = self._arm(obs)
+        seed = np.array([0.0, 2.2, 1.6, -0.6, 0.0, 0.0])
+        self.ready_q = self._ready_pose(self.active, seed)
+        self.move_arm(obs, self.active, self.ready_q)
+        self.move_neck(obs, self._neck(0.0, LOOK_DOWN))
+
+    def _walk_to_counter(self, obs: Observation) -> None:
+        cloth = obs.objects["cloth"][:3]
+        m = self._mount(self.active)
+        self.walk_goal = np.array([cloth[0] - REACH - m[0], cloth[1] - m[1], 0.0])
+        self._walking(obs, self.walk_to(obs, self.walk_goal))
+
+    def _walking(self, obs: Observation, duration: float) -> None:
+        """A walk to self.walk_goal has begun (see _base_settled)."""
+        self._walk_since = obs.now + duration
+        self._base_history = deque()
+        self.steps_taken = 0
+
+    def _base_settled(self, obs: Observation) -> bool:
+        """The base is within WALK_TOLERANCE of the goal. If it came to rest short of it (the
+        walk reaches the base through the phone and the base module's reference), the
+        operator steps the rest of the way: the walk target moves by the error."""
+        err = self.walk_goal - obs.base
+        err[2] = wrap(err[2])
+        if np.hypot(err[0], err[1]) < WALK_TOLERANCE[0] and abs(err[2]) < WALK_TOLERANCE[1]:
+            return True
+        self.note = f"base {np.round(obs.base, 3).tolist()}, goal {np.round(self.walk_goal, 3).tolist()}"
+        history = self._base_history
+        history.append((obs.now, obs.base.copy()))
+        while history and history[0][0] < obs.now - SETTLE_TIME:
+            history.popleft()
+        spread = np.ptp(np.array([b for _, b in history]), axis=0)
+        at_rest = spread[:2].max() < REST_SPREAD[0] and spread[2] < REST_SPREAD[1]
+        correction = self.walk.end - self.walk_goal
+        if obs.now - self._walk_since > SETTLE_TIME and at_rest and np.hypot(*correction[:2]) < MAX_CORRECTION:
+            # the walk ended a while ago and the base stopped short: one more step
+            self.walk.move(obs.now, self.walk.end + err, max(0.8, float(np.hypot(err[0], err[1])) / self.speeds.walk))
+            self._walk_since = obs.now + self.walk.duration
+            self._base_history.clear()
+            self.steps_taken += 1
+        self.note += f", {self.steps_taken} correcting steps"
+        return False
+
+    def _grasp_frame(self, obs: Observation) -> tuple[np.ndarray, float]:
+        """The fold's centre in the base frame and the direction across it (its own x)."""
+        cloth = obs.objects["cloth"]
+        return self.world_to_base(obs.base, cloth[:3]), wrap(yaw_of(cloth[3:7]) - obs.base[2])
+
+    def _pregrasp(self, obs: Observation) -> None:
+        p, yaw = self._grasp_frame(obs)
+        self.grasp_p, self.grasp_yaw = p, yaw
+        self.pre_q = self._solve(self.active, p + [0, 0, PREGRASP_UP], yaw, self.ready_q)
+        self.move_arm(obs, self.active, self.pre_q)
+
+    def _descend(self, obs: Observation) -> None:
+        q = self._solve(self.active, self.grasp_p - [0, 0, GRASP_BELOW], self.grasp_yaw, self.pre_q)
+        self.move_arm(obs, self.active, q, duration=max(1.2, self.joint_time(self.hand[self.active], q)))
+
+    def _close(self, obs: Observation) -> None:
+        t = self.move_gripper(obs, self.active, 0.0)
+        self.hand[self.active].move(obs.now, self.hand[self.active].end, t + 0.5)  # hold still while it closes
+
+    def _lift(self, obs: Observation) -> None:
+        q = self._solve(self.active, self.grasp_p + [0, 0, LIFT_UP], self.grasp_yaw, self.pre_q)
+        self.move_arm(obs, self.active, q, duration=max(1.2, self.joint_time(self.hand[self.active], q)))
+
+    def _basket_side(self, obs: Observation) -> float:
+        b = self.world_to_base(obs.base, obs.objects["basket"][:3])
+        return 1.0 if b[1] > 0 else -1.0
+
+    def _look_for_basket(self, obs: Observation) -> None:
+        t = self.move_neck(obs, self._neck(self._basket_side(obs) * LOOK_SIDE, LOOK_DOWN))
+        self.neck.move(obs.now, self.neck.end, t + 1.0)  # and looks a moment
+
+    def _back_off(self, obs: Observation) -> None:
+        x, y, yaw = self.walk.end
+        self.walk_goal = np.array([x - BACK_OFF * np.cos(yaw), y - BACK_OFF * np.sin(yaw), yaw])
+        self._walking(obs, self.walk_to(obs, self.walk_goal))
+        self.move_arm(obs, self.active, self._ready_pose(self.active, self.hand[self.active].end))
+
+    def _aim(self, basket: np.ndarray, base_xy: np.ndarray) -> np.ndarray:
+        d = basket[:2] - base_xy
+        return basket[:2] - AIM_NEAR * d / max(np.linalg.norm(d), 1e-6)
+
+    def _walk_to_basket(self, obs: Observation) -> None:
+        """Base pose that puts the drop point (DROP_AHEAD ahead of the arm's mount, base frame
+        d) over the aim point, turned so the aim lies along d from where the base is now."""
+        basket = obs.objects["basket"][:3]
+        aim = self._aim(basket, obs.base[:2])
+        m = self._mount(self.active)
+        d = np.array([m[0] + DROP_AHEAD, m[1]])
+        heading = float(np.arctan2(*(aim - obs.base[:2])[::-1]) - np.arctan2(d[1], d[0]))
+        c, s = np.cos(heading), np.sin(heading)
+        self.walk_goal = np.array([aim[0] - (c * d[0] - s * d[1]), aim[1] - (s * d[0] + c * d[1]), heading])
+        t = self.walk_to(obs, self.walk_goal)
+        self._walking(obs, t)
+        self.move_neck(obs, self._neck(0.0, LOOK_DOWN), duration=t)  # the body turns, the head comes back to it
+
+    def _over_basket(self, obs: Observation) -> None:
+        basket = obs.objects["basket"][:3]
+        aim = self._aim(basket, obs.base[:2])
+        p = self.world_to_base(obs.base, [aim[0], aim[1], DROP_HEIGHT])
+        m = self._mount(self.active)
+        try:
+            q = self._solve(self.active, p, np.pi / 2, self.hand[self.active].end)
+        except IKError:  # out of reach from where the base stopped: the planned drop point
+            q = self._solve(self.active, [m[0] + DROP_AHEAD, m[1], DROP_HEIGHT], np.pi / 2, self.hand[self.active].end)
+        self.move_arm(obs, self.active, q)
+
+    def _release(self, obs: Observation) -> None:
+        t = self.move_gripper(obs, self.active, self.open_width(self.active))
+        self.hand[self.active].move(obs.now, self.hand[self.active].end, t + 1.0)  # and lets it fall
+
+    def _retract(self, obs: Observation) -> None:
+        self.move_arm(obs, self.active, self._ready_pose(self.active, self.hand[self.active].end))
+        self.move_neck(obs, self._neck(0.0, 0.0))
