@@ -49,6 +49,8 @@ class ExpertOperator(LoopProcess):
         self.episodes = 0
         self.last_success = None
         self._phase = ""
+        self.sim_clock = (0.0, 0.0)  # (simulated time, monotonic stamp) of the last sim/state
+        self._clock_mark = None
 
     def setup(self) -> None:
         bus = self.bus
@@ -69,6 +71,7 @@ class ExpertOperator(LoopProcess):
             return
         self.objects = {k: np.asarray(v, float) for k, v in report.get("objects", {}).items()}
         self.report_seed = int(msg.seed)
+        self.sim_clock = (float(msg.sim_time), float(msg.stamp))
         self.last_success = report.get("success")
 
     def _observe(self, now: float) -> Observation | None:
@@ -78,8 +81,12 @@ class ExpertOperator(LoopProcess):
             return None
         joints = {g: np.asarray(s.latest.position, float) for g, s in self.state_subs.items()}
         grippers = {g: float(s.latest.gripper[0]) if len(s.latest.gripper) else 0.0 for g, s in self.state_subs.items()}
+        base = self.base_sub.latest
+        pose, v = np.asarray(base.pose, float).copy(), np.asarray(base.velocity, float)
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        velocity = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])  # base frame -> odometry frame
         return Observation(now=now, seed=self.report_seed, objects=dict(self.objects), joints=joints,
-                           grippers=grippers, base=np.asarray(self.base_sub.latest.pose, float).copy())
+                           grippers=grippers, base=pose, base_velocity=velocity)
 
     def step(self, now: float) -> None:
         obs = self._observe(now)
@@ -94,8 +101,12 @@ class ExpertOperator(LoopProcess):
             self._phase = self.plan.phase
             if os.environ.get("MODPACK_EXPERT_LOG"):  # a line per step, for tuning a plan
                 where = {k: np.round(v[:3], 3).tolist() for k, v in obs.objects.items()}
+                (sim, wall), (sim0, wall0) = self.sim_clock, self._clock_mark or self.sim_clock
+                self._clock_mark = self.sim_clock
+                rtf = f"real-time factor {(sim - sim0) / (wall - wall0):.2f}, " if wall > wall0 and sim >= sim0 else ""
                 print(f"expert: seed {self.seed} +{now - self.plan.episode_started:.1f} s: {self._phase}; "
-                      f"base {np.round(obs.base, 3).tolist()}, {where}, success {self.last_success}",
+                      f"{rtf}base {np.round(obs.base, 3).tolist()}, {where}, success {self.last_success}, "
+                      f"hands {self._hand_errors(obs, targets)}",
                       file=sys.stderr, flush=True)
         for g, (q, opening) in targets.hands.items():
             self.hand_pubs[g].put(JointCommand(position=np.asarray(q, float), gripper=np.array([opening])))
@@ -105,6 +116,12 @@ class ExpertOperator(LoopProcess):
         if targets.head is not None:
             self.head_pub.put(PoseTarget(position=np.asarray(targets.head.translation, float),
                                          quaternion=quaternion_wxyz(targets.head.rotation)))
+
+    @staticmethod
+    def _hand_errors(obs: Observation, targets) -> str:
+        """Each arm's largest joint error (follower vs the hand's target) and its gripper."""
+        return ", ".join(f"{g} {np.max(np.abs(obs.joints[g] - q)):.3f} rad, grip {obs.grippers[g]:.3f}/{w:.3f} m"
+                         for g, (q, w) in targets.hands.items())
 
     def status(self) -> str:
         if self.seed is None:

@@ -23,6 +23,13 @@ from modpack.operators.ik import GroupIK
 from modpack.robots.model import RobotModel
 
 RETURN_TIME = 2.5  # s the hands take to bring the leaders back to the follower after a reset
+LOOK_AHEAD = 0.6  # s: the walking operator aims where the base will be this much later at its speed now
+TURN_FIRST = 0.05  # rad: with more yaw than this still to turn the operator turns in place
+TURN_RATE_AT_REST = 0.03  # rad/s: the base turning faster than this is still turning
+
+
+def wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclass
@@ -33,6 +40,7 @@ class Observation:
     joints: dict[str, np.ndarray]  # group -> measured follower joints (rad)
     grippers: dict[str, float]  # group -> measured opening (m)
     base: np.ndarray  # measured x, y, yaw of the base (odometry frame)
+    base_velocity: Optional[np.ndarray] = None  # its velocity in the odometry frame (m/s, m/s, rad/s)
 
 
 @dataclass
@@ -72,6 +80,46 @@ class Channel:
         return now >= self.t0 + self.duration
 
 
+class Walker:
+    """The operator's walk, closed on the robot: they step towards the goal at a speed that
+    grows with how far the *robot* still is from it (odometry frame), so the base gets there
+    whatever the phone-to-base mapping's offset (the base module takes a new reference after
+    a stale or jumping pose, which shifts it) and however slowly the base follows."""
+
+    def __init__(self, base, gain: float, speed: float, turn: float):
+        self.point = np.asarray(base, float).copy()  # x, y, yaw the operator walks the base to (the phone's)
+        self.goal = self.point.copy()
+        self.gain, self.speed, self.turn = float(gain), float(speed), float(turn)
+        self.last: Optional[float] = None
+
+    def update(self, now: float, base: np.ndarray, velocity: Optional[np.ndarray] = None) -> np.ndarray:
+        """The operator's next walk point, from the base pose (and its odometry-frame velocity:
+        the operator stops walking where the base, still moving, will come to rest)."""
+        dt = 0.0 if self.last is None else min(now - self.last, 0.1)
+        self.last = now
+        ahead = base if velocity is None else base + LOOK_AHEAD * np.asarray(velocity, float)
+        err = self.goal - ahead
+        err[2] = wrap(err[2])
+        v = self.gain * err
+        planar = np.hypot(v[0], v[1])
+        if planar > self.speed:
+            v[:2] *= self.speed / planar
+        v[2] = np.clip(v[2], -self.turn, self.turn)
+        turning = velocity is not None and abs(float(velocity[2])) > TURN_RATE_AT_REST
+        if abs(wrap(self.goal[2] - base[2])) > TURN_FIRST or turning:
+            v[:2] = 0.0  # turn first, then walk: while the base lags in yaw the mapping's rotation is unknown
+        # The base moves by the operator's steps turned by the mapping's rotation, which is the
+        # walk's heading less the base's once both have settled (a new reference turns it)
+        c, s = np.cos(wrap(self.point[2] - base[2])), np.sin(wrap(self.point[2] - base[2]))
+        v[:2] = [c * v[0] - s * v[1], s * v[0] + c * v[1]]
+        self.point = self.point + v * dt
+        return self.point.copy()
+
+    def error(self, base: np.ndarray) -> tuple[float, float]:
+        err = self.goal - base
+        return float(np.hypot(err[0], err[1])), abs(float((err[2] + np.pi) % (2 * np.pi) - np.pi))
+
+
 @dataclass
 class Step:
     name: str
@@ -89,8 +137,7 @@ class Speeds:
     turn: float = 0.4  # rad/s
     gripper: float = 0.1  # m/s of opening
     least: float = 0.4  # s, no move is shorter
-    lead: float = 0.15  # m the walk target keeps at most ahead of the measured base
-    lead_turn: float = 0.3  # rad, and turned at most ahead of it
+    walk_gain: float = 0.8  # 1/s, the operator's walking speed per metre (radian) the base is from the goal
 
 
 class ExpertPlan:
@@ -124,7 +171,7 @@ class ExpertPlan:
         for g in self.arms:  # a person brings the leaders to the follower's pose, not at once
             self.hand[g].move(obs.now, obs.joints[g], RETURN_TIME if previous is not None else 0.0)
         self.grip = {g: Channel([self.open_width(g)]) for g in self.arms}
-        self.walk = Channel(obs.base)
+        self.walk = Walker(obs.base, self.speeds.walk_gain, 2 * self.speeds.walk, 2 * self.speeds.turn)
         self.neck = Channel(obs.joints[self.head_group])
         self.index, self.failed, self.waiting = 0, "", False
         self.step_started = obs.now
@@ -147,7 +194,7 @@ class ExpertPlan:
         return self.steps[self.index].name if self.index < len(self.steps) else "done"
 
     def moving(self, now: float) -> bool:
-        channels = list(self.hand.values()) + list(self.grip.values()) + [self.walk, self.neck]
+        channels = list(self.hand.values()) + list(self.grip.values()) + [self.neck]
         return not all(c.done(now) for c in channels)
 
     def step(self, obs: Observation) -> Targets:
@@ -164,21 +211,16 @@ class ExpertPlan:
                 break
             self.index += 1
             self._begin(obs)
-        return self.targets(now, obs.base)
+        return self.targets(now, obs.base, obs.base_velocity)
 
     def _moves_time(self) -> float:
-        channels = list(self.hand.values()) + list(self.grip.values()) + [self.walk, self.neck]
+        channels = list(self.hand.values()) + list(self.grip.values()) + [self.neck]
         return max(c.t0 + c.duration for c in channels) - self.step_started
 
-    def targets(self, now: float, base: Optional[np.ndarray] = None) -> Targets:
+    def targets(self, now: float, base: Optional[np.ndarray] = None, velocity: Optional[np.ndarray] = None) -> Targets:
         hands = {g: (self.hand[g].at(now), float(self.grip[g].at(now)[0])) for g in self.arms}
         head = self.ik[self.head_group].fk(self.neck.at(now))
-        walk = self.walk.at(now)
-        if base is not None:  # the operator keeps within a step of the robot (it waits for a slow base)
-            lead = walk - base
-            lead[2] = (lead[2] + np.pi) % (2 * np.pi) - np.pi
-            far = max(np.hypot(lead[0], lead[1]) / self.speeds.lead, abs(lead[2]) / self.speeds.lead_turn, 1.0)
-            walk = base + lead / far
+        walk = self.walk.update(now, base, velocity) if base is not None else self.walk.point.copy()
         return Targets(hands=hands, walk=walk, head=head)
 
     # -- helpers for plans
@@ -207,13 +249,13 @@ class ExpertPlan:
         return t
 
     def walk_to(self, obs: Observation, pose) -> float:
+        """Walk the base to `pose` (odometry frame); returns about how long it takes."""
         pose = np.asarray(pose, float).copy()
-        here = self.walk.end
+        here = obs.base
         pose[2] = here[2] + (pose[2] - here[2] + np.pi) % (2 * np.pi) - np.pi  # turn the short way
+        self.walk.goal = pose
         d = float(np.hypot(*(pose[:2] - here[:2])))
-        t = max(self.speeds.least, d / self.speeds.walk, abs(pose[2] - here[2]) / self.speeds.turn)
-        self.walk.move(obs.now, pose, t)
-        return t
+        return max(self.speeds.least, d / self.speeds.walk, abs(pose[2] - here[2]) / self.speeds.turn)
 
     @staticmethod
     def world_to_base(base: np.ndarray, p) -> np.ndarray:

@@ -11,8 +11,6 @@ of the shoulder at counter height).
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 import pinocchio as pin
 
@@ -31,10 +29,9 @@ BACK_OFF = 0.30  # m the base backs away from the counter before it turns
 LOOK_DOWN = 0.55  # rad the head pitches down to see the counter and the floor
 LOOK_SIDE = 1.35  # rad the head turns towards the basket's side to find it
 ENGAGE_WAIT = 3.5  # s at the start: the arms module engages and ramps (modules.arms.ramp_time 2 s)
-WALK_TOLERANCE = (0.03, 0.04)  # m, rad the base must settle within before the arm reaches
-SETTLE_TIME = 1.0  # s after a walk ends, and at rest, before the operator corrects what is left of the error
-REST_SPREAD = (0.004, 0.006)  # m, rad: the base moved less than this over SETTLE_TIME: it is at rest
-MAX_CORRECTION = 0.2  # m the corrections may move the walk's goal in all
+WALK_TOLERANCE = (0.015, 0.03)  # m, rad the base must settle within before the arm reaches
+REST_SPEED = (0.005, 0.01)  # m/s, rad/s: the base is at rest below these
+SETTLE_TIME = 0.5  # s the base stays at rest within tolerance before the plan goes on
 
 
 def tool_down(yaw: float) -> np.ndarray:
@@ -115,39 +112,21 @@ class ClothExpert(ExpertPlan):
     def _walk_to_counter(self, obs: Observation) -> None:
         cloth = obs.objects["cloth"][:3]
         m = self._mount(self.active)
-        self.walk_goal = np.array([cloth[0] - REACH - m[0], cloth[1] - m[1], 0.0])
-        self._walking(obs, self.walk_to(obs, self.walk_goal))
-
-    def _walking(self, obs: Observation, duration: float) -> None:
-        """A walk to self.walk_goal has begun (see _base_settled)."""
-        self._walk_since = obs.now + duration
-        self._base_history = deque()
-        self.steps_taken = 0
+        self.walk_to(obs, [cloth[0] - REACH - m[0], cloth[1] - m[1], 0.0])
 
     def _base_settled(self, obs: Observation) -> bool:
-        """The base is within WALK_TOLERANCE of the goal. If it came to rest short of it (the
-        walk reaches the base through the phone and the base module's reference), the
-        operator steps the rest of the way: the walk target moves by the error."""
-        err = self.walk_goal - obs.base
-        err[2] = wrap(err[2])
-        if np.hypot(err[0], err[1]) < WALK_TOLERANCE[0] and abs(err[2]) < WALK_TOLERANCE[1]:
-            return True
-        self.note = f"base {np.round(obs.base, 3).tolist()}, goal {np.round(self.walk_goal, 3).tolist()}"
-        history = self._base_history
-        history.append((obs.now, obs.base.copy()))
-        while history and history[0][0] < obs.now - SETTLE_TIME:
-            history.popleft()
-        spread = np.ptp(np.array([b for _, b in history]), axis=0)
-        at_rest = spread[:2].max() < REST_SPREAD[0] and spread[2] < REST_SPREAD[1]
-        correction = self.walk.end - self.walk_goal
-        if obs.now - self._walk_since > SETTLE_TIME and at_rest and np.hypot(*correction[:2]) < MAX_CORRECTION:
-            # the walk ended a while ago and the base stopped short: one more step
-            self.walk.move(obs.now, self.walk.end + err, max(0.8, float(np.hypot(err[0], err[1])) / self.speeds.walk))
-            self._walk_since = obs.now + self.walk.duration
-            self._base_history.clear()
-            self.steps_taken += 1
-        self.note += f", {self.steps_taken} correcting steps"
-        return False
+        """The base has come to rest within WALK_TOLERANCE of the walk's goal (and stayed there
+        SETTLE_TIME): a base still moving may overshoot the goal."""
+        d, a = self.walk.error(obs.base)
+        self.note = f"base {np.round(obs.base, 3).tolist()}, goal {np.round(self.walk.goal, 3).tolist()}"
+        v = obs.base_velocity if obs.base_velocity is not None else np.zeros(3)
+        if not (d < WALK_TOLERANCE[0] and a < WALK_TOLERANCE[1] and np.hypot(v[0], v[1]) < REST_SPEED[0]
+                and abs(v[2]) < REST_SPEED[1]):
+            self._settled_since = None
+            return False
+        if getattr(self, "_settled_since", None) is None:
+            self._settled_since = obs.now
+        return obs.now - self._settled_since >= SETTLE_TIME
 
     def _grasp_frame(self, obs: Observation) -> tuple[np.ndarray, float]:
         """The fold's centre in the base frame and the direction across it (its own x)."""
@@ -161,6 +140,7 @@ class ClothExpert(ExpertPlan):
         self.move_arm(obs, self.active, self.pre_q)
 
     def _descend(self, obs: Observation) -> None:
+        self.grasp_p, self.grasp_yaw = self._grasp_frame(obs)  # again: the base may have crept since
         q = self._solve(self.active, self.grasp_p - [0, 0, GRASP_BELOW], self.grasp_yaw, self.pre_q)
         self.move_arm(obs, self.active, q, duration=max(1.2, self.joint_time(self.hand[self.active], q)))
 
@@ -181,9 +161,8 @@ class ClothExpert(ExpertPlan):
         self.neck.move(obs.now, self.neck.end, t + 1.0)  # and looks a moment
 
     def _back_off(self, obs: Observation) -> None:
-        x, y, yaw = self.walk.end
-        self.walk_goal = np.array([x - BACK_OFF * np.cos(yaw), y - BACK_OFF * np.sin(yaw), yaw])
-        self._walking(obs, self.walk_to(obs, self.walk_goal))
+        x, y, yaw = obs.base
+        self.walk_to(obs, [x - BACK_OFF * np.cos(yaw), y - BACK_OFF * np.sin(yaw), yaw])
         self.move_arm(obs, self.active, self._ready_pose(self.active, self.hand[self.active].end))
 
     def _aim(self, basket: np.ndarray, base_xy: np.ndarray) -> np.ndarray:
@@ -199,9 +178,7 @@ class ClothExpert(ExpertPlan):
         d = np.array([m[0] + DROP_AHEAD, m[1]])
         heading = float(np.arctan2(*(aim - obs.base[:2])[::-1]) - np.arctan2(d[1], d[0]))
         c, s = np.cos(heading), np.sin(heading)
-        self.walk_goal = np.array([aim[0] - (c * d[0] - s * d[1]), aim[1] - (s * d[0] + c * d[1]), heading])
-        t = self.walk_to(obs, self.walk_goal)
-        self._walking(obs, t)
+        t = self.walk_to(obs, [aim[0] - (c * d[0] - s * d[1]), aim[1] - (s * d[0] + c * d[1]), heading])
         self.move_neck(obs, self._neck(0.0, LOOK_DOWN), duration=t)  # the body turns, the head comes back to it
 
     def _over_basket(self, obs: Observation) -> None:

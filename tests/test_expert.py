@@ -1,0 +1,223 @@
+"""The expert operator: the cloth plan in an ideal world (the follower goes where the hands
+hold the leaders, the base where the operator walks it), the devices' side of following it
+(leader hand, scripted phone, scripted headset), and the plan that picks it.
+
+The plan tests are kinematic and fast; the last test runs one seeded cloth episode through
+the whole stack and checks the task's own success label."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import zarr
+
+from modpack.bus.messages import BaseCommand, JointCommand, PoseTarget
+from modpack.config import compose
+from modpack.modules.head.fake_headset import FollowedHead, followed_target
+from modpack.modules.head.mapping import HeadMapping, base_pose, se3
+from modpack.operators.expert_plan import Observation, Walker
+from modpack.robots.model import RobotModel
+from modpack.runtime.plan import EXPERT_OPERATOR_TARGET, SCRIPTED_OPERATOR_TARGET, plan_teleop
+from modpack.tasks import cloth_expert
+from modpack.tasks.cloth_expert import ClothExpert
+
+CFG = ["robot=arx5", "robot.bridge.backend=mujoco", "task=cloth", "operator=scripted"]
+FOVY = np.radians(60.0)  # the head camera's vertical field of view (scene.py)
+ASPECT = 640 / 480
+
+
+def _cloth(x=0.87, y=-0.2, yaw=0.2) -> np.ndarray:
+    return np.array([x, y, 0.738, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+
+
+def _run(plan: ClothExpert, objects: dict, base=(0.0, 0.0, 0.0), until: str = "done", dt: float = 0.02):
+    """Step the plan in an ideal world; returns {step name: (observation, targets) at its start}."""
+    model = plan.model
+    joints = {g: model.groups[g].home.copy() for g in model.groups}
+    base = np.asarray(base, float)
+    seen = {}
+    obs = Observation(0.0, 1, objects, joints, {g: 0.044 for g in plan.arms}, base.copy(), np.zeros(3))
+    plan.start(obs)
+    t, targets = 0.0, plan.targets(0.0, base)
+    while t < 120.0 and not plan.failed:
+        obs = Observation(t, 1, objects, joints, {g: w for g, (_, w) in targets.hands.items()}, base.copy(), np.zeros(3))
+        targets = plan.step(obs)
+        if plan.phase not in seen:
+            seen[plan.phase] = (obs, targets)
+        if plan.phase == until:
+            break
+        for g, (q, _) in targets.hands.items():
+            joints[g] = q.copy()
+        joints[plan.head_group] = plan.neck.at(t)
+        base = targets.walk.copy()  # the base is where the operator walks it
+        t += dt
+    assert not plan.failed, plan.failed
+    return seen
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return compose(CFG + ["modules=[arms,base,head]"])
+
+
+@pytest.fixture(scope="module")
+def model(cfg):
+    return RobotModel(cfg.robot)
+
+
+def _world(base, T_b: pin.SE3) -> pin.SE3:
+    return base_pose(*base) * T_b
+
+
+@pytest.mark.parametrize("cloth", [_cloth(), _cloth(0.82, -0.3, -0.4), _cloth(0.92, -0.12, 0.4)])
+def test_the_planned_grasp_reaches_the_fold_by_fk(cfg, model, cloth):
+    plan = ClothExpert(cfg, model)
+    seen = _run(plan, {"cloth": cloth, "basket": np.array([-0.1, 1.15, 0, 1, 0, 0, 0])}, until="closing the gripper")
+    obs, targets = seen["closing the gripper"]
+    q, _ = targets.hands[plan.active]
+    tip = _world(obs.base, plan.ik[plan.active].fk(q))
+    want = cloth[:3] - [0, 0, cloth_expert.GRASP_BELOW]
+    assert np.linalg.norm(tip.translation - want) < 0.01, (tip.translation, want)
+    assert tip.rotation[:, 0] @ [0, 0, -1] > 0.99  # the tool points down
+    across = tip.rotation[:, 1]  # the fingers close along the fold's own x (its narrow side)
+    fold_x = np.array([np.cos(2 * np.arctan2(cloth[6], cloth[3])), np.sin(2 * np.arctan2(cloth[6], cloth[3])), 0])
+    assert abs(across @ fold_x) > 0.99
+    assert plan.active == "right_arm"  # the cloth lies in front of the right arm
+
+
+def _in_view(camera: pin.SE3, point) -> bool:
+    """Whether a world point is inside the head camera's image (it looks along its x, z up)."""
+    p = camera.actInv(np.asarray(point, float))
+    if p[0] <= 0:
+        return False
+    horizontal, vertical = np.arctan2(p[1], p[0]), np.arctan2(p[2], p[0])
+    half_v = FOVY / 2
+    half_h = np.arctan(np.tan(half_v) * ASPECT)
+    return abs(horizontal) < half_h and abs(vertical) < half_v
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_the_head_turn_brings_the_basket_into_view(cfg, model, side):
+    basket = np.array([-0.1, side * 1.15, 0.1, 1, 0, 0, 0])  # (its walls' middle)
+    plan = ClothExpert(cfg, model)
+    seen = _run(plan, {"cloth": _cloth(), "basket": basket}, until="backing off the counter")
+    start_obs, start = seen["engaging"]
+    assert not _in_view(_world(start_obs.base, start.head), basket[:3]), "the basket starts outside the view"
+    obs, looked = seen["backing off the counter"]  # the look has ended: the head is turned
+    assert _in_view(_world(obs.base, looked.head), basket[:3])
+
+
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_the_plan_drops_the_cloth_over_the_basket(cfg, model, side):
+    basket = np.array([-0.1, side * 1.15, 0, 1, 0, 0, 0])
+    plan = ClothExpert(cfg, model)
+    seen = _run(plan, {"cloth": _cloth(), "basket": basket}, until="letting go")
+    obs, targets = seen["letting go"]
+    q, _ = targets.hands[plan.active]
+    tip = _world(obs.base, plan.ik[plan.active].fk(q)).translation
+    inner = 0.22  # ClothParams.basket_inner
+    assert np.all(np.abs(tip[:2] - basket[:2]) < inner - 0.05), (tip, basket)
+    assert 0.3 < tip[2] < 0.8
+    # the chassis (a 0.5 m square about the base's centre) stays clear of the basket's walls
+    base_to_basket = np.linalg.norm(basket[:2] - obs.base[:2])
+    assert base_to_basket > 0.25 * np.sqrt(2) + 0.235 - 0.02
+
+
+def test_the_walk_gets_there_through_a_turned_and_shifted_mapping():
+    """The base module references the operator again after a stale pose: the base then moves
+    by the operator's steps turned and shifted. The closed-loop walk still brings it there."""
+    walker = Walker([0, 0, 0], gain=0.8, speed=0.3, turn=0.8)
+    rho, offset = 0.4, np.array([0.3, -0.2])
+    base = np.zeros(3)
+    walker.point = np.array([0.0, 0.0, -rho])  # the walk heading less the base's is the mapping's turn
+    walker.goal = np.array([0.4, 0.1, 0.0])
+    for k in range(3000):
+        w = walker.update(k * 0.02, base)
+        c, s = np.cos(rho), np.sin(rho)
+        target = np.array([c * w[0] - s * w[1] + offset[0], s * w[0] + c * w[1] + offset[1], w[2] + rho])
+        base = base + 0.1 * (target - base)  # a base that lags its target
+    assert np.linalg.norm(base[:2] - walker.goal[:2]) < 0.01 and abs(base[2]) < 0.01
+
+
+def test_the_scripted_devices_follow_the_expert():
+    from modpack.leader.emulator.process import _attach_hand
+    from modpack.modules.base.scripted_phone import ScriptedPhone
+
+    class Latest:
+        def __init__(self, msg):
+            self.msg = msg
+
+        def latest(self, stream):
+            return self.msg
+
+    # the leader hand: follower joints back to leader joints, the gripper opening to a squeeze
+    class Arm:
+        class body:
+            q = np.zeros(3)
+
+    arm = Arm()
+    spec = {"stream": "s", "sign": [1, -1, 1], "offset": [0.0, 0.1, 0.0], "gripper": [0.0, 0.08, 0.6]}
+    _attach_hand(arm, Latest(None), spec)
+    assert np.allclose(arm.follow()[0], 0) and arm.follow()[1] == 0  # before the first target: held where it is
+    _attach_hand(arm, Latest(JointCommand(position=np.array([0.5, 0.3, -0.2]), gripper=np.array([0.02]))), spec)
+    q, squeeze = arm.follow()
+    assert np.allclose(q, [0.5, -0.2, -0.2]) and squeeze == pytest.approx(0.45)
+
+    # the phone: the walk start moved by the expert's target relative to its first one
+    phone = ScriptedPhone.__new__(ScriptedPhone)
+    phone.spec = {"start_pose": [0.2, -0.1, 0.6], "follow": {"stream": "w"}}
+    phone._first, phone.follow = None, Latest(BaseCommand(x=1.0, y=2.0, yaw=0.5))
+    assert np.allclose(phone.followed().p[:2], [0.2, -0.1])
+    phone.follow = Latest(BaseCommand(x=1.0 + np.cos(0.5), y=2.0 + np.sin(0.5), yaw=0.5))  # 1 m straight ahead
+    p = phone.followed().p
+    assert np.allclose(p[:2], [0.2 + np.cos(0.6), -0.1 + np.sin(0.6)])
+
+
+def test_the_headset_pose_asks_the_neck_for_the_experts_camera_pose(model):
+    basis = np.array([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]])
+    T_b_c0 = model.ee_pose("neck")
+    body = (0.3, -0.2, 0.4)
+    want = pin.SE3(pin.rpy.rpyToMatrix(0, 0.5, 1.2), T_b_c0.translation + [0.02, 0.01, -0.03])
+    wxyz = pin.Quaternion(want.rotation).coeffs()  # x, y, z, w
+    target = followed_target(type("F", (), {"latest": lambda self, s: PoseTarget(
+        position=want.translation, quaternion=np.array([wxyz[3], wxyz[0], wxyz[1], wxyz[2]]))})(), "h")
+    start = FollowedHead(basis, T_b_c0.homogeneous, lambda: body, lambda: None)
+    head = FollowedHead(basis, T_b_c0.homogeneous, lambda: body, target)
+    mapping = HeadMapping(basis)
+    mapping.engage(se3(start(0.0)), base_pose(*body), T_b_c0)  # the neck at home at engage
+    got = mapping.neck(se3(head(0.0)), base_pose(*body))
+    assert np.allclose(got.homogeneous, want.homogeneous, atol=1e-6)
+
+
+def test_the_plan_runs_the_expert_only_with_its_devices_in_a_simulated_task(hermetic_home):
+    specs = plan_teleop(compose(CFG + ["modules=[arms,base,head]"]))
+    by_name = {s.name: s for s in specs}
+    assert by_name["operator"].target == EXPERT_OPERATOR_TARGET
+    assert by_name["operator"].options["plan"] == "modpack.tasks.cloth_expert:ClothExpert"
+    assert all(by_name[m].options.get("expert") for m in ("arms", "base", "head"))
+    for overrides in (["modules=[head]"], ["modules=[arms,base,head]", "operator.scripted.expert=false"],
+                      ["modules=[arms,base,head]", "robot.bridge.backend=sim_kinematic"]):
+        specs = plan_teleop(compose(CFG + overrides))
+        operator = next(s for s in specs if s.name == "operator")
+        assert operator.target == SCRIPTED_OPERATOR_TARGET, overrides
+        assert not any(s.options.get("expert") for s in specs), overrides
+
+
+@pytest.mark.slow
+def test_one_seeded_cloth_episode_through_the_stack_succeeds(tmp_path, hermetic_home):
+    """The expert moves the emulated leader arms, the scripted phone and the scripted headset;
+    the recorder labels the episode with the task's success check."""
+    cameras = [f"robot.cameras.{c}.{k}={v}" for c in ("head", "left_wrist", "right_wrist")
+               for k, v in (("width", 160), ("height", 120))]
+    proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "record", *CFG, "modules=[arms,base,head]",
+                           "episodes=1", "duration=110", "task.max_episode_s=110", f"record.root={tmp_path}",
+                           "dashboard=false", "modules.arms.comm_retries=20", *cameras],
+                          capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    attrs = zarr.open_group(str(tmp_path / "cloth" / "episode_000001"), mode="r").attrs
+    assert attrs["sim"]["seed"] == 1
+    assert attrs["outcome"] == "success" and attrs["sim"]["success"] is True, dict(attrs)
