@@ -23,7 +23,8 @@ from modpack.operators.ik import GroupIK
 from modpack.robots.model import RobotModel
 
 RETURN_TIME = 2.5  # s the hands take to bring the leaders back to the follower after a reset
-LOOK_AHEAD = 0.6  # s: the walking operator aims where the base will be this much later at its speed now
+LOOK_AHEAD = 4.0  # s: the walking operator aims where the base will be this much later at its speed now
+WALK_MARGIN = (0.05, 0.12)  # m/s, rad/s the operator walks (turns) faster than the base moves at most
 TURN_FIRST = 0.05  # rad: with more yaw than this still to turn the operator turns in place
 TURN_RATE_AT_REST = 0.03  # rad/s: the base turning faster than this is still turning
 
@@ -101,10 +102,16 @@ class Walker:
         err = self.goal - ahead
         err[2] = wrap(err[2])
         v = self.gain * err
+        # no faster than the base comes along, and a little: the operator does not run ahead of
+        # a base that follows slowly (on a loaded host the base lags its target by seconds)
+        speed, turn = self.speed, self.turn
+        if velocity is not None:
+            speed = min(speed, float(np.hypot(velocity[0], velocity[1])) + WALK_MARGIN[0])
+            turn = min(turn, abs(float(velocity[2])) + WALK_MARGIN[1])
         planar = np.hypot(v[0], v[1])
-        if planar > self.speed:
-            v[:2] *= self.speed / planar
-        v[2] = np.clip(v[2], -self.turn, self.turn)
+        if planar > speed:
+            v[:2] *= speed / planar
+        v[2] = np.clip(v[2], -turn, turn)
         turning = velocity is not None and abs(float(velocity[2])) > TURN_RATE_AT_REST
         if abs(wrap(self.goal[2] - base[2])) > TURN_FIRST or turning:
             v[:2] = 0.0  # turn first, then walk: while the base lags in yaw the mapping's rotation is unknown

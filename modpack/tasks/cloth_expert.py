@@ -29,7 +29,7 @@ BACK_OFF = 0.30  # m the base backs away from the counter before it turns
 LOOK_DOWN = 0.55  # rad the head pitches down to see the counter and the floor
 LOOK_SIDE = 1.35  # rad the head turns towards the basket's side to find it
 ENGAGE_WAIT = 3.5  # s at the start: the arms module engages and ramps (modules.arms.ramp_time 2 s)
-WALK_TOLERANCE = (0.015, 0.03)  # m, rad the base must settle within before the arm reaches
+WALK_TOLERANCE = (0.02, 0.06)  # m, rad the base must settle within before the arm reaches
 REST_SPEED = (0.005, 0.01)  # m/s, rad/s: the base is at rest below these
 SETTLE_TIME = 0.5  # s the base stays at rest within tolerance before the plan goes on
 
