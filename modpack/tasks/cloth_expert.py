@@ -31,6 +31,7 @@ LOOK_SIDE = 1.35  # rad the head turns towards the basket's side to find it
 ENGAGE_WAIT = 3.5  # s at the start: the arms module engages and ramps (modules.arms.ramp_time 2 s)
 WALK_TOLERANCE = (0.02, 0.06)  # m, rad the base must settle within before the arm reaches
 REST_SPEED = (0.005, 0.01)  # m/s, rad/s: the base is at rest below these
+ARM_TOLERANCE = 0.04  # rad, largest joint error of the follower arm before the plan goes on
 SETTLE_TIME = 0.5  # s the base stays at rest within tolerance before the plan goes on
 
 
@@ -55,16 +56,16 @@ class ClothExpert(ExpertPlan):
     def build(self) -> list[Step]:
         return [
             Step("engaging", lambda p, o: None, lambda p, o: o.now - p.episode_started >= ENGAGE_WAIT),
-            Step("looking at the cloth", ClothExpert._look_at_cloth),
+            Step("looking at the cloth", ClothExpert._look_at_cloth, ClothExpert._arm_arrived, timeout=30.0),
             Step("walking to the counter", ClothExpert._walk_to_counter, ClothExpert._base_settled, timeout=40.0),
-            Step("reaching above the cloth", ClothExpert._pregrasp),
-            Step("coming down on the fold", ClothExpert._descend),
+            Step("reaching above the cloth", ClothExpert._pregrasp, ClothExpert._arm_arrived, timeout=30.0),
+            Step("coming down on the fold", ClothExpert._descend, ClothExpert._arm_arrived, timeout=30.0),
             Step("closing the gripper", ClothExpert._close),
-            Step("lifting the cloth", ClothExpert._lift),
+            Step("lifting the cloth", ClothExpert._lift, ClothExpert._arm_arrived, timeout=30.0),
             Step("turning the head to find the basket", ClothExpert._look_for_basket),
             Step("backing off the counter", ClothExpert._back_off, ClothExpert._base_settled, timeout=40.0),
             Step("walking to the basket", ClothExpert._walk_to_basket, ClothExpert._base_settled, timeout=40.0),
-            Step("holding the cloth over the basket", ClothExpert._over_basket),
+            Step("holding the cloth over the basket", ClothExpert._over_basket, ClothExpert._arm_arrived, timeout=30.0),
             Step("letting go", ClothExpert._release),
             Step("stepping back", ClothExpert._retract),
         ]
@@ -127,6 +128,13 @@ class ClothExpert(ExpertPlan):
         if getattr(self, "_settled_since", None) is None:
             self._settled_since = obs.now
         return obs.now - self._settled_since >= SETTLE_TIME
+
+    def _arm_arrived(self, obs: Observation) -> bool:
+        """The follower arm has come to the hand's target (a person waits for the robot: on a
+        loaded host it follows the leader seconds late)."""
+        err = float(np.max(np.abs(obs.joints[self.active] - self.hand[self.active].end)))  # (the hand corrects, see ExpertPlan)
+        self.note = f"{self.active} {err:.3f} rad from the hand's target"
+        return err < ARM_TOLERANCE
 
     def _grasp_frame(self, obs: Observation) -> tuple[np.ndarray, float]:
         """The fold's centre in the base frame and the direction across it (its own x)."""
