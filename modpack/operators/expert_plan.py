@@ -26,8 +26,6 @@ RETURN_TIME = 2.5  # s the hands take to bring the leaders back to the follower 
 LOOK_AHEAD = 4.0  # s: the walking operator aims where the base will be this much later at its speed now
 WALK_MARGIN = (0.05, 0.12)  # m/s, rad/s the operator walks (turns) faster than the base moves at most
 TURN_FIRST = 0.05  # rad: with more yaw than this still to turn the operator turns in place
-HAND_GAIN = 1.0  # 1/s: how fast the operator's hand makes up a follower joint error where it holds still
-MAX_HAND_CORRECTION = 0.25  # rad per joint that correction may reach
 TURN_RATE_AT_REST = 0.03  # rad/s: the base turning faster than this is still turning
 
 
@@ -180,8 +178,6 @@ class ExpertPlan:
         for g in self.arms:  # a person brings the leaders to the follower's pose, not at once
             self.hand[g].move(obs.now, obs.joints[g], RETURN_TIME if previous is not None else 0.0)
         self.grip = {g: Channel([self.open_width(g)]) for g in self.arms}
-        self.correction = {g: getattr(self, "correction", {}).get(g, np.zeros(len(obs.joints[g]))) for g in self.arms}
-        self._last_now = None
         self.walk = Walker(obs.base, self.speeds.walk_gain, 2 * self.speeds.walk, 2 * self.speeds.turn)
         self.neck = Channel(obs.joints[self.head_group])
         self.index, self.failed, self.waiting = 0, "", False
@@ -222,21 +218,7 @@ class ExpertPlan:
                 break
             self.index += 1
             self._begin(obs)
-        targets = self.targets(now, obs.base, obs.base_velocity)
-        return self._correct_hands(obs, targets)
-
-    def _correct_hands(self, obs: Observation, targets: Targets) -> Targets:
-        """Where a hand holds still, the operator corrects what the follower is off by (the
-        leader sags under the hand's spring): an integral of the follower's joint error,
-        bounded, added to the hand's target. It rests while the hand moves."""
-        dt = 0.0 if self._last_now is None else min(obs.now - self._last_now, 0.1)
-        self._last_now = obs.now
-        for g, (q, w) in targets.hands.items():
-            if self.hand[g].done(obs.now):
-                self.correction[g] = np.clip(self.correction[g] + HAND_GAIN * dt * (q - obs.joints[g]),
-                                             -MAX_HAND_CORRECTION, MAX_HAND_CORRECTION)
-            targets.hands[g] = (q + self.correction[g], w)
-        return targets
+        return self.targets(now, obs.base, obs.base_velocity)
 
     def _moves_time(self) -> float:
         channels = list(self.hand.values()) + list(self.grip.values()) + [self.neck]

@@ -31,7 +31,7 @@ LOOK_SIDE = 1.35  # rad the head turns towards the basket's side to find it
 ENGAGE_WAIT = 3.5  # s at the start: the arms module engages and ramps (modules.arms.ramp_time 2 s)
 WALK_TOLERANCE = (0.02, 0.06)  # m, rad the base must settle within before the arm reaches
 REST_SPEED = (0.005, 0.01)  # m/s, rad/s: the base is at rest below these
-ARM_TOLERANCE = 0.04  # rad, largest joint error of the follower arm before the plan goes on
+ARM_TOLERANCE = 0.1  # rad, largest joint error of the follower arm before the plan goes on
 SETTLE_TIME = 0.5  # s the base stays at rest within tolerance before the plan goes on
 
 
@@ -132,7 +132,7 @@ class ClothExpert(ExpertPlan):
     def _arm_arrived(self, obs: Observation) -> bool:
         """The follower arm has come to the hand's target (a person waits for the robot: on a
         loaded host it follows the leader seconds late)."""
-        err = float(np.max(np.abs(obs.joints[self.active] - self.hand[self.active].end)))  # (the hand corrects, see ExpertPlan)
+        err = float(np.max(np.abs(obs.joints[self.active] - self.hand[self.active].end)))
         self.note = f"{self.active} {err:.3f} rad from the hand's target"
         return err < ARM_TOLERANCE
 
