@@ -23,7 +23,7 @@ from modpack.operators.ik import GroupIK
 from modpack.robots.model import RobotModel
 
 RETURN_TIME = 2.5  # s the hands take to bring the leaders back to the follower after a reset
-LOOK_AHEAD = 4.0  # s: the walking operator aims where the base will be this much later at its speed now
+LOOK_AHEAD = 0.5  # s: the walking operator aims where the base will be this much later at its speed now (times walk_gain it must stay below 1: aiming at where a lagging base will be is derivative feedback through a delay, and a gain above 1 on it oscillates whatever the delay: 4 s made the yaw swing ±0.2 rad)
 WALK_MARGIN = (0.05, 0.12)  # m/s, rad/s the operator walks (turns) faster than the base moves at most
 TURN_FIRST = 0.05  # rad: with more yaw than this still to turn the operator turns in place
 TURN_RATE_AT_REST = 0.03  # rad/s: the base turning faster than this is still turning
