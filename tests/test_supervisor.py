@@ -267,3 +267,20 @@ def test_a_teardown_that_progresses_forever_is_killed_at_its_stop_limit(port):
     report, stop_took, code = _stop_slow(port, seconds=120.0, every=0.2, grace=2.0, limit=5.0)
     assert [f.reason for f in report.failures] == ["was still stopping after 5 s (its stop limit) and was killed"]
     assert code == -signal.SIGKILL and stop_took < 40.0
+
+
+def test_a_second_ctrl_c_while_stopping_waits_no_longer_than_the_plain_grace(port):
+    """The operator who asks again is not kept waiting on a writer's backlog (up to
+    record.stop_limit): what still runs after its plain stop grace is killed."""
+    spec = ProcessSpec("slow", "tests.procs:SlowTeardown", {"seconds": 120.0, "every": 0.2}, stop_grace=2.0, stop_limit=60.0)
+    asked: dict = {}
+
+    def ask_again(sup: Supervisor) -> None:
+        if sup.phase == "stopping" and "at" not in asked:
+            asked["at"] = time.monotonic()
+            signal.raise_signal(signal.SIGINT)
+
+    report = Supervisor(_cfg(port), [spec], on_tick=ask_again).run(duration=1.0)
+    assert [f.process for f in report.failures] == ["slow"] and "was killed" in report.failures[0].reason
+    assert time.monotonic() - asked["at"] < 15.0
+    assert report.stopped_by == "duration reached"

@@ -89,12 +89,15 @@ class Supervisor:
         self.phase = "starting"
         self.startup: Optional[float] = None  # s until every process was ready (set when they are)
         self._stop_reason: Optional[str] = None
+        self._hurry = False  # a second Ctrl-C while stopping: progress no longer extends a grace
         self.bus: Optional[Bus] = None  # the supervisor's own bus connection, while it runs (for on_tick)
         self.stalls = StallWatch()
 
     # -- signals
     def _on_signal(self, signum, frame) -> None:
-        self._stop_reason = "Ctrl-C" if signum == signal.SIGINT else "SIGTERM"
+        if self.phase == "stopping":  # asked again: no more waiting on progress, the plain grace
+            self._hurry = True
+        self._stop_reason = self._stop_reason or ("Ctrl-C" if signum == signal.SIGINT else "SIGTERM")
 
     def request_stop(self, reason: str) -> None:
         self._stop_reason = reason
@@ -255,8 +258,10 @@ class Supervisor:
             now = time.monotonic()
             for spec in list(pending):
                 proc = self.processes[spec.name]
-                if self._reported_progress(spec.name):
+                if self._reported_progress(spec.name) and not self._hurry:
                     deadline[spec.name] = min(limit[spec.name], max(deadline[spec.name], now + spec.stop_grace))
+                if self._hurry:
+                    deadline[spec.name] = min(deadline[spec.name], max(started + spec.stop_grace, now))
                 if proc.exitcode is not None:
                     pending.remove(spec)
                 elif now >= deadline[spec.name]:
