@@ -187,9 +187,11 @@ def test_stale_command_holds(harness):
     g = h.bridge.model.groups[group]
     target = g.clamp(h.q(group) + 1.0)
     h.offer(group, target)
-    h.tick(int(0.1 / DT))  # moving, command still fresh
+    # moving, the command still fresh: 0.09 s old, inside bus.command_timeout (0.1 s); at
+    # exactly 0.1 s the clock's rounding decides (h.now is time.monotonic(), not a round number)
+    h.tick(int(0.09 / DT))
     assert h.bridge.gates[group].state() == "tracking"
-    h.tick(int(0.05 / DT) + 2)  # now stale
+    h.tick(int(0.06 / DT) + 2)  # now stale
     assert h.bridge.gates[group].state() == "holding"
     h.tick(int(1.0 / DT))
     held = h.q(group).copy()
