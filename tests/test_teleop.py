@@ -80,6 +80,9 @@ def test_bad_commands_over_the_bus_never_move_the_follower(port):
     assert report.bridge["left_arm"]["accepted"] == 0
 
 
+HOLD_GAP = 0.05  # s, the longest pause between the operator's commands for it to count as holding (bus.command_timeout: 0.1 s)
+
+
 def test_replayed_stale_and_forged_commands_never_move_the_follower(port):
     """Issue 16: a command captured off cmd/left_arm and replayed 500 times during a run was
     accepted 500/500 and the follower went back to the replayed pose; stamps of 0 s and +1e6 s
@@ -119,35 +122,43 @@ def test_replayed_stale_and_forged_commands_never_move_the_follower(port):
 
             drive(a, 2.0)  # the operator drives to A (0.3 rad at the joint's speed limit) ...
             payload, source = captured[-1]  # ... and the attacker keeps a copy of a command to A
-            drive(b, 2.5)  # then to B
-            seen["at_b"], seen["b"] = float(np.asarray(state.latest.position)[0]), float(b[0])
             forged = JointCommand(position=a, gripper=np.array([0.01]))
-            stop = threading.Event()
-            worst = [0.0]
-
-            def watch():
-                while not stop.is_set():
-                    worst[0] = max(worst[0], abs(float(np.asarray(state.latest.position)[0]) - seen["at_b"]))
-                    time.sleep(0.002)
-
-            watcher = threading.Thread(target=watch, daemon=True)
-            watcher.start()
             pub = raw.declare_publisher(key)
-            until = time.monotonic() + 2.0
-            sent = 0
-            while sent < 500 or time.monotonic() < until:  # the operator holds B meanwhile
-                cmd.put(JointCommand(position=b, gripper=np.array([0.01])))
-                if sent < 500:
-                    pub.put(payload, attachment=source)  # the capture, replayed as it was
-                    pub.put(payload, attachment=b"attacker@0000")  # the same under another name
-                    for seq, stamp in ((cmd.seq + 1, 0.0), (cmd.seq + 1, time.monotonic() + 1e6), (483_999_780_080 + sent, time.monotonic())):
-                        forged.seq, forged.stamp = seq, stamp
-                        pub.put(codec.encode(forged), attachment=source)
-                    sent += 1
-                time.sleep(0.004)
-            stop.set()
-            watcher.join(1)
-            seen["worst"] = worst[0]
+            for attempt in range(1, 4):
+                # A round counts only if the operator held B throughout: a host that stalls the
+                # operator's sending past bus.command_timeout hands the stream to the next
+                # sender by design (a restarted module takes over), and the attacker is one.
+                drive(b, 2.5)  # then to B
+                seen["at_b"], seen["b"] = float(np.asarray(state.latest.position)[0]), float(b[0])
+                stop = threading.Event()
+                worst = [0.0]
+
+                def watch():
+                    while not stop.is_set():
+                        worst[0] = max(worst[0], abs(float(np.asarray(state.latest.position)[0]) - seen["at_b"]))
+                        time.sleep(0.002)
+
+                watcher = threading.Thread(target=watch, daemon=True)
+                watcher.start()
+                until = time.monotonic() + 2.0
+                sent, held = 0, []
+                while sent < 500 or time.monotonic() < until:  # the operator holds B meanwhile
+                    cmd.put(JointCommand(position=b, gripper=np.array([0.01])))
+                    held.append(time.monotonic())
+                    if sent < 500:
+                        pub.put(payload, attachment=source)  # the capture, replayed as it was
+                        pub.put(payload, attachment=b"attacker@0000")  # the same under another name
+                        for seq, stamp in ((cmd.seq + 1, 0.0), (cmd.seq + 1, time.monotonic() + 1e6), (483_999_780_080 + sent, time.monotonic())):
+                            forged.seq, forged.stamp = seq, stamp
+                            pub.put(codec.encode(forged), attachment=source)
+                        sent += 1
+                    time.sleep(0.004)
+                stop.set()
+                watcher.join(1)
+                seen["worst"], seen["rounds"] = worst[0], attempt
+                seen["operator_gap"] = float(np.diff(held).max())
+                if seen["operator_gap"] < HOLD_GAP:
+                    break
             wait_for(lambda: sup.bridge_report.get("left_arm", {}).get("rejected", 0) >= 500 * 3)
             tap.undeclare()
             pub.undeclare()
@@ -158,11 +169,13 @@ def test_replayed_stale_and_forged_commands_never_move_the_follower(port):
     report = sup.run(duration=60)
     assert report.ok, report.failures
     assert abs(seen["at_b"] - seen["b"]) < 0.02, seen  # the operator's commands got there ...
+    assert seen["operator_gap"] < HOLD_GAP, seen  # the host let the operator hold B in one of three rounds
     assert seen["worst"] < 0.02, seen  # ... and nothing the attacker sent moved it back toward A (0.6 rad away)
     rejected = report.bridge["left_arm"]["rejected"]
     assert rejected >= 500 * 3, report.bridge  # replay, second sender, stamp 0 (the others may land as one of these)
     received = json.loads(report.stats["bridge"].streams)["received"]["cmd/left_arm"]
-    print(f"follower moved {seen['worst']:.4f} rad toward the replayed pose; bridge: {report.bridge['left_arm']}; "
+    print(f"follower moved {seen['worst']:.4f} rad toward the replayed pose (round {seen['rounds']}, the operator's "
+          f"longest pause {seen['operator_gap'] * 1e3:.0f} ms); bridge: {report.bridge['left_arm']}; "
           f"cmd/left_arm dropped {received['dropped']}, out of order {received['out_of_order']}")
     assert received["dropped"] < 50, received  # no forged number shows as loss
 
