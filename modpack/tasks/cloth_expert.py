@@ -30,6 +30,9 @@ LOOK_DOWN = 0.55  # rad the head pitches down to see the counter and the floor
 LOOK_SIDE = 1.35  # rad the head turns towards the basket's side to find it
 ENGAGE_WAIT = 3.5  # s at the start: the arms module engages and ramps (modules.arms.ramp_time 2 s)
 WALK_TOLERANCE = (0.02, 0.06)  # m, rad the base must settle within before the arm reaches
+# m, rad at the basket: the drop is planned from the measured base, and the basket is wide (the
+# walk there settled 2 to 3 cm off on the basket-left side, and 2 cm gave up on 4 of 8 seeds)
+BASKET_TOLERANCE = (0.05, 0.1)
 REST_SPEED = (0.005, 0.01)  # m/s, rad/s: the base is at rest below these
 ARM_TOLERANCE = 0.1  # rad, largest joint error of the follower arm before the plan goes on
 SETTLE_TIME = 0.5  # s the base stays at rest within tolerance before the plan goes on
@@ -64,7 +67,7 @@ class ClothExpert(ExpertPlan):
             Step("lifting the cloth", ClothExpert._lift, ClothExpert._arm_arrived, timeout=30.0),
             Step("turning the head to find the basket", ClothExpert._look_for_basket),
             Step("backing off the counter", ClothExpert._back_off, ClothExpert._base_settled, timeout=40.0),
-            Step("walking to the basket", ClothExpert._walk_to_basket, ClothExpert._base_settled, timeout=40.0),
+            Step("walking to the basket", ClothExpert._walk_to_basket, ClothExpert._base_settled_at_basket, timeout=40.0),
             Step("holding the cloth over the basket", ClothExpert._over_basket, ClothExpert._arm_arrived, timeout=30.0),
             Step("letting go", ClothExpert._release),
             Step("stepping back", ClothExpert._retract),
@@ -115,13 +118,16 @@ class ClothExpert(ExpertPlan):
         m = self._mount(self.active)
         self.walk_to(obs, [cloth[0] - REACH - m[0], cloth[1] - m[1], 0.0])
 
-    def _base_settled(self, obs: Observation) -> bool:
-        """The base has come to rest within WALK_TOLERANCE of the walk's goal (and stayed there
+    def _base_settled_at_basket(self, obs: Observation) -> bool:
+        return self._base_settled(obs, BASKET_TOLERANCE)
+
+    def _base_settled(self, obs: Observation, tolerance=WALK_TOLERANCE) -> bool:
+        """The base has come to rest within `tolerance` of the walk's goal (and stayed there
         SETTLE_TIME): a base still moving may overshoot the goal."""
         d, a = self.walk.error(obs.base)
         self.note = f"base {np.round(obs.base, 3).tolist()}, goal {np.round(self.walk.goal, 3).tolist()}"
         v = obs.base_velocity if obs.base_velocity is not None else np.zeros(3)
-        if not (d < WALK_TOLERANCE[0] and a < WALK_TOLERANCE[1] and np.hypot(v[0], v[1]) < REST_SPEED[0]
+        if not (d < tolerance[0] and a < tolerance[1] and np.hypot(v[0], v[1]) < REST_SPEED[0]
                 and abs(v[2]) < REST_SPEED[1]):
             self._settled_since = None
             return False
