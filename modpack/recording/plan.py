@@ -82,7 +82,7 @@ def recorder_specs(cfg, streams: list[StreamSpec] | None = None, dataset: str | 
     # an episode open at shutdown is closed first: each gets the recorder's patience and more,
     # renewed while it still writes (a loaded host's backlog), up to record.stop_limit
     grace = float(cfg.record.close_timeout) + 5.0
-    stopping = {"stop_grace": grace, "stop_limit": max(grace, float(cfg.record.stop_limit))}
+    stopping = {"stop_grace": grace, "stop_limit": float(cfg.record.stop_limit)}  # the supervisor never takes less than the grace
     specs = [ProcessSpec(name, WRITER_TARGET, {"streams": [[s.name, s.message] for s in specs]}, **stopping)
              for name, specs in assignment.items()]
     from modpack.recording.sim_episodes import SimEpisodes

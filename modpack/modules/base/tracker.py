@@ -72,9 +72,12 @@ class OperatorTracker:
         if not dt > 0:
             dt = sample.arrival - before.arrival
         dt = max(dt, 1e-3)
-        speed = float(np.linalg.norm((operator.p - pose_before.p)[:2])) / dt
-        turn = abs(wrap(heading(operator.R) - heading(pose_before.R))) / dt
-        return speed > self.max_speed or turn > self.max_turn_rate
+        return self._too_fast(float(np.linalg.norm((operator.p - pose_before.p)[:2])),
+                              abs(wrap(heading(operator.R) - heading(pose_before.R))), dt)
+
+    def _too_fast(self, moved: float, turned: float, dt: float) -> bool:
+        """Faster than max_speed or max_turn_rate: a walk of `moved` m, a turn of `turned` rad in dt s."""
+        return moved / dt > self.max_speed or turned / dt > self.max_turn_rate
 
     def _odometry_jumped(self, base_pose: np.ndarray, stamp: Optional[float]) -> bool:
         """Did the measured base move faster than any base drives since its previous state?
@@ -84,14 +87,13 @@ class OperatorTracker:
         before, self._base_before = self._base_before, (float(stamp), base_pose.copy())
         if before is None or not float(stamp) > before[0]:
             return False
-        dt = float(stamp) - before[0]
         moved = float(np.hypot(*(base_pose[:2] - before[1][:2])))
         turned = abs(wrap(float(base_pose[2] - before[1][2])))
         # and by more than a state's batching can bunch up (a robot whose SDK reports at 100 Hz
         # republished at 500 Hz moves a 10 ms step within one 2 ms tick)
         if moved < ODOMETRY_JUMP[0] and turned < ODOMETRY_JUMP[1]:
             return False
-        return moved / dt > self.max_speed or turned / dt > self.max_turn_rate
+        return self._too_fast(moved, turned, float(stamp) - before[0])
 
     def update(self, now: float, sample: Optional[PoseSample], base_pose: Optional[np.ndarray],
                base_stamp: Optional[float] = None) -> TrackerOutput:
