@@ -237,6 +237,13 @@ def test_physics_keeps_time_under_a_bus_that_never_rests(emulator, eager_emulato
                 except BlockingIOError:  # the emulator is behind: its input is full, the bus busy still
                     pass
             time.sleep(0.00005)
+        # a starved client may have let the emulator catch up just now: fill its input to the
+        # brim, so that more is waiting when the second is read off, whatever the host did
+        for _ in range(10_000):
+            try:
+                os.write(fds[0], burst)
+            except BlockingIOError:
+                break
         state, eager = emulator.state("left_arm"), eager_emulator.state("left_arm")
     finally:
         for fd in fds:
