@@ -94,6 +94,20 @@ def test_reset_is_deterministic_and_starts_unsolved(robot, task):
     assert not scene.task.success(scene)
 
 
+@pytest.mark.parametrize("robot,task", [("arx5", "cloth"), ("rby1m", "box")])
+def test_a_rollout_never_repeats_the_placement_of_the_demonstration_with_its_number(robot, task):
+    scene = make_scene(robot, task)
+    t = scene.task
+    # a seed whose scenario is the same in both tables: only the placement can tell them apart
+    seed = next(s for s in range(1, 200) if scenario_for_seed(t.demo_split, s) == scenario_for_seed(t.rollout_split, s))
+    assert t.reset(scene, seed, "demo") == t.reset(scene, seed, "rollout")
+    rollout = scene.d.qpos.copy()
+    t.reset(scene, seed, "rollout")
+    np.testing.assert_array_equal(rollout, scene.d.qpos)  # deterministic
+    t.reset(scene, seed, "demo")
+    assert not np.array_equal(rollout, scene.d.qpos), "the rollout was placed as the demonstration was"
+
+
 def settle(scene: SimScene, seconds: float = 1.5) -> None:
     for _ in range(int(seconds / scene.m.opt.timestep)):
         mujoco.mj_step(scene.m, scene.d)

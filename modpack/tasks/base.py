@@ -51,6 +51,9 @@ def scenario(**values: str) -> Scenario:
     return Scenario(tuple(values.items()))
 
 
+ROLLOUT_STREAM = 1  # the second word of a rollout's placement seed (a demonstration's is the seed alone)
+
+
 def scenario_for_seed(split: dict[Scenario, int], seed: int, shuffle_seed: int = 0) -> Scenario:
     """The scenario of episode `seed` under a split table: every run of len(split) consecutive
     seeds (the table's total) reproduces the table's counts exactly, in a fixed shuffled order."""
@@ -109,11 +112,13 @@ class SimTask(ABC):
         """Put the objects of this scenario where the episode starts (qpos, mocap, colours)."""
 
     def reset(self, scene, seed: int, split: str = "demo") -> Scenario:
-        """Robot at home, objects placed for episode `seed` (deterministic)."""
+        """Robot at home, objects placed for episode `seed` (deterministic). A rollout's
+        placement comes from its own stream of random numbers, so rollout `seed` never repeats
+        the placement a demonstration of the same number was recorded in (held-out episodes)."""
         self.seed = int(seed)
         self.current = scenario_for_seed(self.demo_split if split == "demo" else self.rollout_split, self.seed)
         scene.home()
-        self.place(scene, np.random.default_rng(self.seed), self.current)
+        self.place(scene, np.random.default_rng(self.seed if split == "demo" else [self.seed, ROLLOUT_STREAM]), self.current)
         import mujoco
 
         mujoco.mj_forward(scene.m, scene.d)
