@@ -253,6 +253,21 @@ def test_a_changed_step_runs_again_and_rerun_picks_steps(tmp_path, fake):
     assert result.exit_code == 2 and "--rerun trian: small has no step 'trian'" in out and "did you mean 'train'?" in out
 
 
+def test_variant_runs_only_the_named_variant_and_a_later_run_goes_on_with_the_others(tmp_path, fake):
+    path = _recipe(tmp_path)
+    result, out = _run(path, "--variant", "b")
+    assert result.exit_code == 0, out
+    assert _stages(fake()) == ["record", "train", "deploy"]
+    assert all("task.cameras=[head]" not in c for c in fake())  # variant a's override ran nowhere
+    assert "[3/3] deploy/b" in out and "cloth=pink" in (tmp_path / "results" / "results.md").read_text()
+    result, out = _run(path)  # the rest: record and b are done
+    assert result.exit_code == 0, out
+    assert _stages(fake()[3:]) == ["train", "deploy"] and "task.cameras=[head]" in fake()[3]
+    assert "[4/5] deploy/a" in out and "[5/5] deploy/b: done, skipped" in out
+    result, out = _run(path, "--variant", "c")
+    assert result.exit_code == 2 and "--variant c: small has no variant 'c' (its variants: a, b)" in out
+
+
 # ------------------------------------------------------------------ failing and resuming
 def test_a_failed_step_stops_the_recipe_and_a_rerun_resumes_from_it(tmp_path, fake, monkeypatch):
     path = _recipe(tmp_path)

@@ -17,6 +17,7 @@ success.png."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 import shutil
@@ -57,15 +58,29 @@ def compose_check(step: Step, overrides: list[str]) -> None:
     step.kind.check_config(step, compose(overrides))
 
 
+def _with_variants(recipe: Recipe, chosen: Optional[list[str]]) -> Recipe:
+    """The recipe planned with only the `chosen` variants (--variant; all when none is named).
+    The results still sum up every variant evaluated so far."""
+    if not chosen:
+        return recipe
+    names = list(recipe.variants)
+    for given in chosen:
+        if given not in recipe.variants:
+            raise RecipeError(f"--variant {given}: {recipe.name} has no variant '{given}' "
+                              f"(its variants: {', '.join(names) or 'none'}){did_you_mean(given, names)}")
+    return dataclasses.replace(recipe, variants={v: o for v, o in recipe.variants.items() if v in chosen})
+
+
 class Runner:
     def __init__(self, recipe: Recipe, shown_as: str, console: Console, err: Console, force: bool = False,
                  confirm: Optional[list[str]] = None, rerun: Optional[list[str]] = None,
-                 check: Optional[Callable[[Step, list[str]], None]] = None):
+                 check: Optional[Callable[[Step, list[str]], None]] = None,
+                 variants: Optional[list[str]] = None):
         self.recipe, self.shown_as, self.console, self.err = recipe, shown_as, console, err
         self.force, self.confirm, self.rerun = force, list(confirm or []), list(rerun or [])
         self.check = check or compose_check
         self.layout = Layout(results_folder(recipe.out, recipe.name, recipe.path))
-        self.steps = plan.steps(recipe)
+        self.steps = plan.steps(_with_variants(recipe, variants))
         self.ran: list[tuple[Step, str]] = []  # (step, what happened) in this run
 
     def _say(self, markup: str) -> None:

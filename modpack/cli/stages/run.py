@@ -37,6 +37,7 @@ def register(app: typer.Typer) -> None:
         dry_run: bool = typer.Option(False, "--dry-run", help="Print each step's command and whether it is done (skipped) or runs, and check the overrides; run nothing."),
         rerun: Optional[List[str]] = typer.Option(None, "--rerun", help="Run this step afresh, done or not, and what reads from it (its id, e.g. train/head_cam, or a stage's for all its variants); repeat for several."),
         confirm: Optional[List[str]] = typer.Option(None, "--confirm", help="A step that needs a person is done or may start (its id, e.g. calibrate_arms); repeat for several."),
+        variant: Optional[List[str]] = typer.Option(None, "--variant", help="Train and evaluate only this policy variant (e.g. head_cam; repeat for several; default: all). A later run without it goes on with the others."),
     ) -> None:
         r"""Run a recipe's stages (calibrate, record, train, deploy) in order, resumably.
 
@@ -49,13 +50,15 @@ def register(app: typer.Typer) -> None:
         step failed, 2 a bad recipe, 3 waiting for a person, 130 stopped.
         Example: modpack run recipes/cloth_sim.yaml --dry-run
         Example: modpack run recipes/cloth_sim.yaml --rerun train/head_cam
+        Example: modpack run cloth_sim --variant head_cam
         Example: modpack run recipes/cloth_real.yaml --confirm setup
         """
         from modpack.recipes import RecipeError, Runner, load
 
         path = recipe_file(recipe)
         try:
-            runner = Runner(load(path), recipe, console, err_console, force=force, confirm=confirm, rerun=rerun)
+            runner = Runner(load(path), recipe, console, err_console, force=force, confirm=confirm, rerun=rerun,
+                            variants=variant)
             code = runner.dry_run() if dry_run else runner.run()
         except RecipeError as err:
             raise fail(str(err)) from None
