@@ -10,6 +10,7 @@ import typer
 
 from modpack.cli import stages
 from modpack.cli.common import OneLineUsage
+from modpack.cli.help_text import reflow_app
 
 app = typer.Typer(
     name="modpack",
@@ -37,6 +38,7 @@ def _register_stages() -> None:
 
 
 _register_stages()
+reflow_app(app)  # each paragraph of a command's help wraps at the terminal's width
 
 
 def _die_with_runner() -> None:
