@@ -18,7 +18,7 @@ from rich.console import Console, Group
 
 from modpack.bus import codec
 from modpack.bus.messages import BridgeStatus, ProcessStats
-from modpack.recording.console import episodes_table, record_panel
+from modpack.recording.console import episode_line, episodes_table, record_panel
 from modpack.runtime.dashboard import live_view, stream_rows, summary
 from modpack.runtime.stalls import StallWatch
 from modpack.runtime.supervisor import Failure, RunReport
@@ -155,6 +155,14 @@ EPISODES = [{"episode": "episode_000011", "outcome": "success", "committed": Tru
              "stopped_by": "task.max_episode_s reached",
              "errors": ["writer-cam0: camera/left_wrist: no space left on device while writing chunk 41",
                         "episode metadata: [Errno 28] No space left on device"]}]
+
+
+def test_an_episode_as_it_closes_is_one_line_with_its_count():
+    """What `modpack record` prints per episode without the live view (a log, a recipe)."""
+    ok, cut = ({**e, "number": n} for n, e in enumerate(EPISODES, start=11))
+    assert render(episode_line(ok, 20), 200).strip() == "episode_000011: success, 10.0 s, committed (11 of 20)"
+    text = render(episode_line(cut), 400).strip()
+    assert text.startswith("episode_000012: unlabelled, 61.2 s, NOT committed (12): writer-cam0: camera/left_wrist")
 
 
 def render(renderable, width: int) -> str:

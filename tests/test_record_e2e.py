@@ -44,6 +44,8 @@ def test_two_unattended_episodes_are_committed_with_every_stream(recorded):
     ds = Dataset(root / "cloth")
     eps = ds.episodes()
     assert [e.name for e in eps] == ["episode_000001", "episode_000002"]
+    # no live view (not a terminal): a line as each episode closes
+    assert "episode_000001: success" in proc.stdout and "committed (2 of 2)" in proc.stdout, proc.stdout
     for ep in eps:
         assert ep.committed and not ep.recovered and ep.outcome == "success"
         assert 9.5 <= ep.duration_s <= 11.0

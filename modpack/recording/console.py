@@ -89,6 +89,20 @@ def record_panel(report: Optional[dict]) -> Group:
     return Group(*parts)
 
 
+def episode_line(e: dict, total: Optional[int] = None) -> Text:
+    """One episode as it closes, for a terminal without the live view (a log, a recipe's
+    pipe): `episode_000003: success, 61.2 s, committed (3 of 20)`."""
+    committed = "committed" if e.get("committed") else "NOT committed"
+    of = f" of {total}" if total else ""
+    count = f" ({e['number']}{of})" if e.get("number") else ""
+    errors = "; ".join(e.get("errors", []))
+    line = Text(f"{e['episode']}: {e.get('outcome') or 'unlabelled'}, {fmt(e.get('duration_s'))} s, {committed}{count}")
+    if errors or not e.get("committed"):
+        line.stylize("red")
+        line.append(f": {errors}" if errors else "")
+    return line
+
+
 def _episodes_layout(done: list[dict], errors_apart: bool) -> list:
     """The episodes recorded, one a row; `errors_apart`: each one's errors on a line of its own
     under the table (those that had some) rather than in a column."""

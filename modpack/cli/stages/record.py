@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from typing import List, Optional
+from typing import Callable, List, Optional
 
 import typer
 from rich.console import Group
@@ -14,7 +14,7 @@ from modpack.bus import BusError
 from modpack.cli.common import EXIT_FAILED, OVERRIDES_HELP, console, fail, load_config
 from modpack.cli.recovery import settle_uncommitted
 from modpack.recording import layout
-from modpack.recording.console import KEYS, KeyReader, episodes_table, record_panel
+from modpack.recording.console import KEYS, KeyReader, episode_line, episodes_table, record_panel
 from modpack.recording.messages import CONTROL_STREAM, STATUS_STREAM, RecordControl, RecorderStatus
 from modpack.recording.plan import recorder_specs
 from modpack.robots.model import RobotModelError
@@ -28,8 +28,10 @@ class RecorderLink:
     """The record stage's side of the bus, driven from the supervisor's tick: the recorder's
     status in, the operator's keys out as record/control commands."""
 
-    def __init__(self, keys: KeyReader):
+    def __init__(self, keys: KeyReader, announce: Optional[Callable[[dict, int], None]] = None):
         self.keys = keys
+        self.announce = announce  # called with each episode as it closes and its count so far
+        self._announced = 0
         self.report: Optional[dict] = None
         self._sub = None
         self._pub = None
@@ -44,6 +46,11 @@ class RecorderLink:
             if key in KEYS:
                 command, outcome = KEYS[key]
                 self._pub.put(RecordControl(command=command, outcome=outcome))
+        done = (self.report or {}).get("done", [])
+        if self.announce is not None:
+            for k in range(self._announced, len(done)):
+                self.announce(done[k], k + 1)
+            self._announced = max(self._announced, len(done))
         if self.report and self.report.get("state") == "done":
             sup.request_stop(self.report.get("done_reason") or "recorder done")
 
@@ -73,7 +80,10 @@ def run_with_recorder(cfg, specs):
     run_for = None if cfg.episodes else cfg.duration
     try:
         with KeyReader() as keys:
-            link = RecorderLink(keys)
+            # without the live view (a log, a recipe's pipe), one line as each episode closes
+            announce = None if show_live else (
+                lambda e, n: console.print(episode_line({**e, "number": n}, cfg.episodes or None)))
+            link = RecorderLink(keys, announce)
             if show_live:
                 with Live(console=console, refresh_per_second=4, transient=True) as live:
                     def on_tick(sup: Supervisor) -> None:
