@@ -56,6 +56,34 @@ def test_rows_written_in_blocks_read_back_exactly(tmp_path):
     assert arr.chunks[0] >= 256 and arr.shards[0] >= 4 * arr.chunks[0]
 
 
+def test_each_write_is_made_durable_and_a_failed_sync_is_a_write_error(tmp_path, monkeypatch):
+    """fsync=True: every block written is synced to disk (one syncfs of the episode's
+    filesystem) before the next; a sync that fails (EIO) is the stream's write error."""
+    import errno
+
+    from modpack.recording.stream_writer import StreamWriteError
+
+    _, ep = _episode(tmp_path)
+    synced = []
+    monkeypatch.setattr(layout, "_SYNCFS", lambda fd: synced.append(fd) or 0)
+    w = StreamWriter(ep, "state/left_arm", SETTINGS, fsync=True)
+    for k in range(300):
+        w.add(_joint(k), 2000.0 + k * 0.002)
+    w.flush()
+    assert len(synced) == 1
+
+    def broken(fd):
+        import ctypes
+
+        ctypes.set_errno(errno.EIO)
+        return -1
+
+    monkeypatch.setattr(layout, "_SYNCFS", broken)
+    w.add(_joint(300), 2000.6)
+    with pytest.raises(StreamWriteError, match="Input/output error"):
+        w.flush()
+
+
 def test_gaps_and_shape_changes_are_counted(tmp_path):
     _, ep = _episode(tmp_path)
     w = StreamWriter(ep, "state/left_arm", SETTINGS)

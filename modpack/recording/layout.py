@@ -13,6 +13,7 @@ recovery (recovery.py) trims each stream to its `rows` and marks the episode rec
 
 from __future__ import annotations
 
+import ctypes
 import json
 import os
 import re
@@ -153,6 +154,37 @@ def remove_episode(path: Path) -> None:
     if not EPISODE_RE.match(path.name):
         raise LayoutError(f"{path} is not an episode folder")
     shutil.rmtree(path)
+
+
+def _syncfs():
+    """libc's syncfs(2) where there is one (Linux), else None."""
+    try:
+        syncfs = ctypes.CDLL(None, use_errno=True).syncfs
+    except (OSError, AttributeError):
+        return None
+    syncfs.argtypes = [ctypes.c_int]
+    return syncfs
+
+
+_SYNCFS = _syncfs()
+
+
+def sync_filesystem(path: Path) -> None:
+    """Make everything written to the filesystem that holds `path` durable, in one call.
+
+    A flush of a stream writes a dozen files and folders; an fsync of each costs a journal
+    commit apiece (about 1 ms each here, 26 for one joint stream), while syncfs(2) commits the
+    lot once. Where there is no syncfs, every filesystem is synced (os.sync). Raises OSError."""
+    if _SYNCFS is None:
+        os.sync()
+        return
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        if _SYNCFS(fd) != 0:
+            err = ctypes.get_errno()
+            raise OSError(err, os.strerror(err), str(path))
+    finally:
+        os.close(fd)
 
 
 def fsync_paths(paths) -> None:

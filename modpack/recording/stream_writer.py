@@ -8,6 +8,7 @@ crash at any point leaves `rows` naming only rows that every array holds.
 
 from __future__ import annotations
 
+import asyncio
 import math
 import time
 from dataclasses import dataclass, field
@@ -15,10 +16,15 @@ from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
+from zarr.core.sync import sync
 
 from modpack.bus.codec import Message
 from modpack.recording import layout
 from modpack.recording.columns import Column, capture_time, columns_for, stack
+
+
+async def _set_rows(arrays, n0: int, n1: int, blocks) -> None:
+    await asyncio.gather(*(a.setitem(slice(n0, n1), values) for a, values in zip(arrays, blocks)))
 
 
 class StreamWriteError(RuntimeError):
@@ -169,14 +175,15 @@ class StreamWriter:
         block, mismatched = stack(self.columns, rows)
         n0, n1 = self.health.rows, self.health.rows + len(rows)
         self._reserve_rows(n1)
-        for name, values in block.items():
-            self.arrays[name][n0:n1] = values
-            self._on_write()
+        # every column's block in one pass of zarr's event loop, not one round trip an array
+        # (a loaded host makes each handover between the threads wait for a time slice)
+        sync(_set_rows([self.arrays[name].async_array for name in block], n0, n1, list(block.values())))
+        self._on_write()
         self.health.rows = n1
         self.health.shape_changes += mismatched
         self.group.attrs.update({"rows": n1})
         if self.fsync:
-            self._fsync(n0, n1)
+            layout.sync_filesystem(self.episode)
 
     def _reserve_rows(self, n: int) -> None:
         """Grow the arrays a shard ahead of the rows, not at every flush: a resize rewrites each
@@ -190,18 +197,6 @@ class StreamWriter:
         for a in self.arrays.values():
             a.resize((capacity, *a.shape[1:]))
             self._on_write()
-
-    def _fsync(self, n0: int, n1: int) -> None:
-        base = layout.stream_path(self.episode, self.stream)
-        paths = [base / "zarr.json", base]
-        for name, arr in self.arrays.items():
-            shard = arr.shards[0] if arr.shards else arr.chunks[0]
-            rest = "/".join("0" for _ in arr.shape[1:])
-            for i in range(n0 // shard, (n1 - 1) // shard + 1):
-                shard_dir = base / name / "c" / str(i)
-                paths += [shard_dir / rest if rest else shard_dir, shard_dir]
-            paths += [base / name / "zarr.json", base / name / "c"]
-        layout.fsync_paths(paths)
 
     def finish(self) -> dict:
         """Final flush; the stream's health goes into its group's attributes."""
