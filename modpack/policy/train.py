@@ -244,7 +244,7 @@ class Trainer:
                                         "action_error": report.action_error},
                             "episodes": {"train": [s.name for s in data.split.train], "val": [s.name for s in data.split.val]},
                         })
-                    say(epoch_line(report, int(p.epochs)))
+                    say(epoch_line(report, int(p.epochs), total))
                 result.epochs.append(report)
                 distributed.barrier(procs)  # process 0's checkpoint is on disk for every process
                 if checkpoint_due:
@@ -274,10 +274,11 @@ def _shape_difference(a: dict, b: dict) -> str:
     return ", ".join(f"{k} {a.get(k)} -> {b.get(k)}" for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k))
 
 
-def epoch_line(r: EpochReport, epochs: int) -> str:
+def epoch_line(r: EpochReport, epochs: int, total_steps: int) -> str:
+    """`epoch 3/300 (step 306 of 500): ...`: the step count says when a max_steps run ends."""
     val = (f", val loss {r.val_loss:.4f}, action error {r.action_error:.4f}" if r.val_loss is not None
            else ", no validation episodes")
-    return (f"epoch {r.epoch + 1}/{epochs} (step {r.step}): train loss {r.train_loss:.4f}{val}, "
+    return (f"epoch {r.epoch + 1}/{epochs} (step {r.step} of {total_steps}): train loss {r.train_loss:.4f}{val}, "
             f"{r.samples_per_s:.1f} samples/s")
 
 
