@@ -3,148 +3,148 @@
 <robot name="arx5_6dof_leader">
   <link name="base_link">
     <inertial>
-      <origin xyz="0.0 0.0 0.0386834189575407" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 0.03868341895754" rpy="0.0 0.0 0.0"/>
       <mass value="0.063597018112"/>
-      <inertia ixx="6.332445052896935e-05" ixy="0.0" ixz="0.0" iyy="6.445845052896935e-05" iyz="0.0" izz="1.7700249485871784e-05"/>
+      <inertia ixx="6.332445052897e-05" ixy="0.0" ixz="0.0" iyy="6.445845052897e-05" iyz="0.0" izz="1.770024948587e-05"/>
     </inertial>
     <visual name="base_link_printed">
       <geometry>
         <box size="0.1003 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.0 0.0 0.03015" rpy="-0.0 -1.5707963267948966 0.0"/>
+      <origin xyz="0.0 0.0 0.03015" rpy="0.0 -1.570796326795 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_joint1">
       <geometry>
         <box size="0.02 0.034 0.026"/>
       </geometry>
-      <origin xyz="0.0 0.0 0.0603" rpy="0.0 -0.0 1.5707963267948966"/>
+      <origin xyz="0.0 0.0 0.0603" rpy="0.0 0.0 1.570796326795"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link1">
     <inertial>
-      <origin xyz="0.016778090214979287 0.0 0.033723961332108365" rpy="0.0 -0.0 0.0"/>
-      <mass value="0.1209780297978088"/>
-      <inertia ixx="5.30686380751941e-05" ixy="0.0" ixz="-1.3193095969021779e-05" iyy="6.650840907968254e-05" iyz="0.0" izz="4.233924451528211e-05"/>
+      <origin xyz="0.01677809021498 0.0 0.03372396133211" rpy="0.0 0.0 0.0"/>
+      <mass value="0.1209780297978"/>
+      <inertia ixx="5.306863807519e-05" ixy="0.0" ixz="-1.319309596902e-05" iyy="6.650840907968e-05" iyz="0.0" izz="4.233924451528e-05"/>
     </inertial>
     <visual name="link1_printed">
       <geometry>
-        <box size="0.084900334074481 0.04 0.04"/>
+        <box size="0.08490033407448 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.01 0.0 0.0201" rpy="1.5707963267948966 -1.1091407470316859 0.0"/>
+      <origin xyz="0.01 0.0 0.0201" rpy="1.570796326795 -1.109140747032 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_joint2">
       <geometry>
         <box size="0.0285 0.0465 0.034"/>
       </geometry>
-      <origin xyz="0.02 0.0 0.0402" rpy="-1.5707963267948966 1.5707963267948966 0.0"/>
+      <origin xyz="0.02 0.0 0.0402" rpy="-1.570796326795 1.570796326795 0.0"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link2">
     <inertial>
-      <origin xyz="-0.18230906773766253 0.0 0.0" rpy="0.0 -0.0 0.0"/>
-      <mass value="0.21515008102399996"/>
-      <inertia ixx="5.8782235552458236e-05" ixy="0.0" ixz="0.0" iyy="0.0019906477499123353" iyz="1.7256411474514843e-11" izz="0.001992996708245415"/>
+      <origin xyz="-0.1823090677377 0.0 0.0" rpy="0.0 0.0 0.0"/>
+      <mass value="0.215150081024"/>
+      <inertia ixx="5.878223555246e-05" ixy="0.0" ixz="0.0" iyy="0.001990647749912" iyz="1.725641147451e-11" izz="0.001992996708245"/>
     </inertial>
     <visual name="link2_printed">
       <geometry>
         <box size="0.304 0.04 0.04"/>
       </geometry>
-      <origin xyz="-0.132 0.0 0.0" rpy="-1.5707963267948966 -0.0 3.141592653589793"/>
+      <origin xyz="-0.132 0.0 0.0" rpy="-1.570796326795 0.0 3.14159265359"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_joint3">
       <geometry>
         <box size="0.0285 0.0465 0.034"/>
       </geometry>
-      <origin xyz="-0.264 0.0 0.0" rpy="0.0 -1.57078898038469 1.5707963267948966"/>
+      <origin xyz="-0.264 0.0 0.0" rpy="0.0 -1.570788980385 1.570796326795"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link3">
     <inertial>
-      <origin xyz="0.13763389817199484 0.0 -0.0314591767250274" rpy="0.0 -0.0 0.0"/>
-      <mass value="0.14569940770979525"/>
-      <inertia ixx="0.00010294299550020616" ixy="0.0" ixz="0.00025314641861853723" iyy="0.0012111785769563063" iyz="0.0" izz="0.0011537305384149265"/>
+      <origin xyz="0.137633898172 0.0 -0.03145917672503" rpy="0.0 0.0 0.0"/>
+      <mass value="0.1456994077098"/>
+      <inertia ixx="0.0001029429955002" ixy="0.0" ixz="0.0002531464186185" iyy="0.001211178576956" iyz="0.0" izz="0.001153730538415"/>
     </inertial>
     <visual name="link3_printed">
       <geometry>
-        <box size="0.29131852299422734 0.04 0.04"/>
+        <box size="0.2913185229942 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.1225 0.0 -0.028" rpy="1.5707963267948966 0.2247111684146427 0.0"/>
+      <origin xyz="0.1225 0.0 -0.028" rpy="1.570796326795 0.2247111684146 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_joint4">
       <geometry>
         <box size="0.02 0.034 0.026"/>
       </geometry>
-      <origin xyz="0.245 0.0 -0.056" rpy="-1.5707963267948966 1.5707963267948966 0.0"/>
+      <origin xyz="0.245 0.0 -0.056" rpy="-1.570796326795 1.570796326795 0.0"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link4">
     <inertial>
-      <origin xyz="0.040002394677293406 -0.0006084014399588352 -0.0501931187966039" rpy="0.0 -0.0 0.0"/>
-      <mass value="0.08302472737832357"/>
-      <inertia ixx="0.00011632664589296282" ixy="8.953434818305686e-07" ixz="7.386583725102193e-05" iyy="0.00017631586243196405" iyz="-1.1234347870877856e-06" izz="8.323210988858039e-05"/>
+      <origin xyz="0.04000239467729 -0.0006084014399588 -0.0501931187966" rpy="0.0 0.0 0.0"/>
+      <mass value="0.08302472737832"/>
+      <inertia ixx="0.000116326645893" ixy="8.953434818306e-07" ixz="7.386583725102e-05" iyy="0.000176315862432" iyz="-1.123434787088e-06" izz="8.323210988858e-05"/>
     </inertial>
     <visual name="link4_printed">
       <geometry>
-        <box size="0.145500296208115 0.04 0.04"/>
+        <box size="0.1455002962081 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.032875 -0.0005 -0.04125" rpy="1.5589035289601647 0.8978494978413224 -0.015207952925737107"/>
+      <origin xyz="0.032875 -0.0005 -0.04125" rpy="1.55890352896 0.8978494978413 -0.01520795292574"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_joint5">
       <geometry>
         <box size="0.02 0.034 0.026"/>
       </geometry>
-      <origin xyz="0.06575 -0.001 -0.0825" rpy="0.0 -0.0 1.5707963267948966"/>
+      <origin xyz="0.06575 -0.001 -0.0825" rpy="0.0 0.0 1.570796326795"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link5">
     <inertial>
-      <origin xyz="0.01763045869183867 0.0 0.05112523170744078" rpy="0.0 -0.0 0.0"/>
-      <mass value="0.07518810920057106"/>
-      <inertia ixx="0.00011119676335256395" ixy="0.0" ixz="-3.087404294433841e-05" iyy="0.00012112363028306615" iyz="0.0" izz="3.272833176257686e-05"/>
+      <origin xyz="0.01763045869184 0.0 0.05112523170744" rpy="0.0 0.0 0.0"/>
+      <mass value="0.07518810920057"/>
+      <inertia ixx="0.0001111967633526" ixy="0.0" ixz="-3.087404294434e-05" iyy="0.0001211236302831" iyz="0.0" izz="3.272833176258e-05"/>
     </inertial>
     <visual name="link5_printed">
       <geometry>
-        <box size="0.12726770593982634 0.04 0.04"/>
+        <box size="0.1272677059398 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.014225 0.0 0.04125" rpy="1.5707963267948966 -1.238718181627807 0.0"/>
+      <origin xyz="0.014225 0.0 0.04125" rpy="1.570796326795 -1.238718181628 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_joint6">
       <geometry>
         <box size="0.02 0.034 0.026"/>
       </geometry>
-      <origin xyz="0.02845 0.0 0.0825" rpy="-3.141592653589793 -1.5707963267948966 0.0"/>
+      <origin xyz="0.02845 0.0 0.0825" rpy="-3.14159265359 -1.570796326795 0.0"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link6">
     <inertial>
-      <origin xyz="0.08554970721885678 0.0 0.0" rpy="0.0 -0.0 0.0"/>
-      <mass value="0.10000224358399999"/>
-      <inertia ixx="3.057445431653716e-05" ixy="0.0" ixz="0.0" iyy="0.0003409881460546808" iyz="0.0" izz="0.00034170814605468075"/>
+      <origin xyz="0.08554970721886 0.0 0.0" rpy="0.0 0.0 0.0"/>
+      <mass value="0.100002243584"/>
+      <inertia ixx="3.057445431654e-05" ixy="0.0" ixz="0.0" iyy="0.0003409881460547" iyz="0.0" izz="0.0003417081460547"/>
     </inertial>
     <visual name="link6_printed">
       <geometry>
         <box size="0.185 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.0725 0.0 0.0" rpy="1.5707963267948966 -0.0 0.0"/>
+      <origin xyz="0.0725 0.0 0.0" rpy="1.570796326795 0.0 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_gripper">
       <geometry>
         <box size="0.02 0.034 0.026"/>
       </geometry>
-      <origin xyz="0.145 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.145 0.0 0.0" rpy="0.0 0.0 0.0"/>
       <material name="servo"/>
     </visual>
   </link>
@@ -152,49 +152,49 @@
   <joint name="joint1" type="revolute">
     <parent link="base_link"/>
     <child link="link1"/>
-    <origin xyz="0.0 0.0 0.0603" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0603" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit effort="0.52" velocity="1000.0" lower="-3.14" upper="2.618"/>
   </joint>
   <joint name="joint2" type="revolute">
     <parent link="link1"/>
     <child link="link2"/>
-    <origin xyz="0.02 0.0 0.0402" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.02 0.0 0.0402" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 1.0 0.0"/>
     <limit effort="4.1" velocity="1000.0" lower="0.0" upper="3.14"/>
   </joint>
   <joint name="joint3" type="revolute">
     <parent link="link2"/>
     <child link="link3"/>
-    <origin xyz="-0.264 0.0 0.0" rpy="3.1415853071795867 -0.0 0.0"/>
+    <origin xyz="-0.264 0.0 0.0" rpy="3.14158530718 0.0 0.0"/>
     <axis xyz="0.0 1.0 0.0"/>
     <limit effort="4.1" velocity="10.0" lower="0.0" upper="3.14"/>
   </joint>
   <joint name="joint4" type="revolute">
     <parent link="link3"/>
     <child link="link4"/>
-    <origin xyz="0.245 0.0 -0.056" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.245 0.0 -0.056" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 1.0 0.0"/>
     <limit effort="0.52" velocity="10.0" lower="-1.57079632679" upper="1.55"/>
   </joint>
   <joint name="joint5" type="revolute">
     <parent link="link4"/>
     <child link="link5"/>
-    <origin xyz="0.06575 -0.001 -0.0825" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.06575 -0.001 -0.0825" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit effort="0.52" velocity="1000.0" lower="-1.57" upper="1.57"/>
   </joint>
   <joint name="joint6" type="revolute">
     <parent link="link5"/>
     <child link="link6"/>
-    <origin xyz="0.02845 0.0 0.0825" rpy="3.1415853071795867 -0.0 0.0"/>
+    <origin xyz="0.02845 0.0 0.0825" rpy="3.14158530718 0.0 0.0"/>
     <axis xyz="1.0 0.0 0.0"/>
     <limit effort="0.52" velocity="1000.0" lower="-1.57" upper="1.57"/>
   </joint>
   <joint name="gripper_fixed_joint" type="fixed">
     <parent link="link6"/>
     <child link="eef_link"/>
-    <origin xyz="0.145 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.145 0.0 0.0" rpy="0.0 0.0 0.0"/>
   </joint>
   <material name="printed">
     <color rgba="0.95 0.55 0.15 1.0"/>

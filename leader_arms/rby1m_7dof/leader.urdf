@@ -3,169 +3,169 @@
 <robot name="rby1m_7dof_leader">
   <link name="link_torso_5">
     <inertial>
-      <origin xyz="0.0 -0.1545857340284853 0.05626460582886664" rpy="0.0 -0.0 0.0"/>
-      <mass value="0.20230686331724915"/>
-      <inertia ixx="0.001486324002772261" ixy="0.0" ixz="0.0" iyy="0.00022904215207333585" iyz="0.0004609707951444315" izz="0.0013277693544751956"/>
+      <origin xyz="0.0 -0.1545857340285 0.05626460582887" rpy="0.0 0.0 0.0"/>
+      <mass value="0.2023068633172"/>
+      <inertia ixx="0.001486324002772" ixy="0.0" ixz="0.0" iyy="0.0002290421520733" iyz="0.0004609707951444" izz="0.001327769354475"/>
     </inertial>
     <visual name="link_torso_5_printed">
       <geometry>
-        <box size="0.2741191099448496 0.04 0.04"/>
+        <box size="0.2741191099448 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.0 -0.11 0.0400367257695" rpy="1.5707963267948966 -0.34906585040061383 -1.5707963267948966"/>
+      <origin xyz="0.0 -0.11 0.0400367257695" rpy="1.570796326795 -0.3490658504006 -1.570796326795"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_right_arm_0">
       <geometry>
         <box size="0.0285 0.0465 0.034"/>
       </geometry>
-      <origin xyz="0.0 -0.22 0.080073451539" rpy="-3.141592653589793 1.2217304792523407 -1.5707963267948966"/>
+      <origin xyz="0.0 -0.22 0.080073451539" rpy="-3.14159265359 1.221730479252 -1.570796326795"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link_right_arm_0">
     <inertial>
-      <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
       <mass value="0.101679248384"/>
-      <inertia ixx="2.682127514951851e-05" ixy="0.0" ixz="0.0" iyy="1.9945233482851843e-05" iyz="0.0" izz="2.917023348285184e-05"/>
+      <inertia ixx="2.682127514952e-05" ixy="0.0" ixz="0.0" iyy="1.994523348285e-05" iyz="0.0" izz="2.917023348285e-05"/>
     </inertial>
     <visual name="link_right_arm_0_printed">
       <geometry>
         <box size="0.04 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_right_arm_1">
       <geometry>
         <box size="0.0285 0.0465 0.034"/>
       </geometry>
-      <origin xyz="0.0 0.0 0.0" rpy="-3.141592653589793 -1.5707963267948966 0.0"/>
+      <origin xyz="0.0 0.0 0.0" rpy="-3.14159265359 -1.570796326795 0.0"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link_right_arm_1">
     <inertial>
-      <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
       <mass value="0.101679248384"/>
-      <inertia ixx="1.9945233482851843e-05" ixy="0.0" ixz="0.0" iyy="2.917023348285184e-05" iyz="0.0" izz="2.682127514951851e-05"/>
+      <inertia ixx="1.994523348285e-05" ixy="0.0" ixz="0.0" iyy="2.917023348285e-05" iyz="0.0" izz="2.682127514952e-05"/>
     </inertial>
     <visual name="link_right_arm_1_printed">
       <geometry>
         <box size="0.04 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_right_arm_2">
       <geometry>
         <box size="0.0285 0.0465 0.034"/>
       </geometry>
-      <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 1.5707963267948966"/>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 1.570796326795"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link_right_arm_2">
     <inertial>
-      <origin xyz="0.021249731987626967 0.0 -0.18919116221242074" rpy="0.0 -0.0 0.0"/>
-      <mass value="0.2210537817649773"/>
-      <inertia ixx="0.0022160414220425274" ixy="0.0" ixz="0.0002420738963629269" iyy="0.002250106923083291" iyz="0.0" izz="9.72173202499199e-05"/>
+      <origin xyz="0.02124973198763 0.0 -0.1891911622124" rpy="0.0 0.0 0.0"/>
+      <mass value="0.221053781765"/>
+      <inertia ixx="0.002216041422043" ixy="0.0" ixz="0.0002420738963629" iyy="0.002250106923083" iyz="0.0" izz="9.721732024992e-05"/>
     </inertial>
     <visual name="link_right_arm_2_printed">
       <geometry>
-        <box size="0.3177354856693685 0.04 0.04"/>
+        <box size="0.3177354856694 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.0155 0.0 -0.138" rpy="1.5707963267948966 1.4589462632444097 0.0"/>
+      <origin xyz="0.0155 0.0 -0.138" rpy="1.570796326795 1.458946263244 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_right_arm_3">
       <geometry>
         <box size="0.0285 0.0465 0.034"/>
       </geometry>
-      <origin xyz="0.031 0.0 -0.276" rpy="-1.5707963267948966 1.5707963267948966 0.0"/>
+      <origin xyz="0.031 0.0 -0.276" rpy="-1.570796326795 1.570796326795 0.0"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link_right_arm_3">
     <inertial>
-      <origin xyz="-0.017378593374641187 0.0 -0.1435135452873595" rpy="0.0 -0.0 0.0"/>
-      <mass value="0.1485153752622434"/>
-      <inertia ixx="0.0012703383982006762" ixy="0.0" ixz="-0.00014825430753307375" iyy="0.0012894250682535093" iyz="0.0" izz="6.471743185135188e-05"/>
+      <origin xyz="-0.01737859337464 0.0 -0.1435135452874" rpy="0.0 0.0 0.0"/>
+      <mass value="0.1485153752622"/>
+      <inertia ixx="0.001270338398201" ixy="0.0" ixz="-0.0001482543075331" iyy="0.001289425068254" iyz="0.0" izz="6.471743185135e-05"/>
     </inertial>
     <visual name="link_right_arm_3_printed">
       <geometry>
-        <box size="0.2978701223484411 0.04 0.04"/>
+        <box size="0.2978701223484 0.04 0.04"/>
       </geometry>
-      <origin xyz="-0.0155 0.0 -0.128" rpy="-1.5707963267948966 1.4502893171036721 3.141592653589793"/>
+      <origin xyz="-0.0155 0.0 -0.128" rpy="-1.570796326795 1.450289317104 3.14159265359"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_right_arm_4">
       <geometry>
         <box size="0.02 0.034 0.026"/>
       </geometry>
-      <origin xyz="-0.031 0.0 -0.256" rpy="0.0 -0.0 1.5707963267948966"/>
+      <origin xyz="-0.031 0.0 -0.256" rpy="0.0 0.0 1.570796326795"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link_right_arm_4">
     <inertial>
-      <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
       <mass value="0.037679248384"/>
-      <inertia ixx="8.109525149518504e-06" ixy="0.0" ixz="0.0" iyy="8.829525149518506e-06" iyz="0.0" izz="9.243525149518505e-06"/>
+      <inertia ixx="8.109525149519e-06" ixy="0.0" ixz="0.0" iyy="8.829525149519e-06" iyz="0.0" izz="9.243525149519e-06"/>
     </inertial>
     <visual name="link_right_arm_4_printed">
       <geometry>
         <box size="0.04 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_right_arm_5">
       <geometry>
         <box size="0.02 0.034 0.026"/>
       </geometry>
-      <origin xyz="0.0 0.0 0.0" rpy="-1.5707963267948966 1.5707963267948966 0.0"/>
+      <origin xyz="0.0 0.0 0.0" rpy="-1.570796326795 1.570796326795 0.0"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link_right_arm_5">
     <inertial>
-      <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
       <mass value="0.037679248384"/>
-      <inertia ixx="8.109525149518504e-06" ixy="0.0" ixz="0.0" iyy="9.243525149518505e-06" iyz="0.0" izz="8.829525149518506e-06"/>
+      <inertia ixx="8.109525149519e-06" ixy="0.0" ixz="0.0" iyy="9.243525149519e-06" iyz="0.0" izz="8.829525149519e-06"/>
     </inertial>
     <visual name="link_right_arm_5_printed">
       <geometry>
         <box size="0.04 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_right_arm_6">
       <geometry>
         <box size="0.02 0.034 0.026"/>
       </geometry>
-      <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 1.5707963267948966"/>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 1.570796326795"/>
       <material name="servo"/>
     </visual>
   </link>
   <link name="link_right_arm_6">
     <inertial>
-      <origin xyz="0.0 0.0 -0.09076859161104532" rpy="0.0 -0.0 0.0"/>
-      <mass value="0.10421441843199994"/>
-      <inertia ixx="0.0003947563606561869" ixy="0.0" ixz="0.0" iyy="0.00039362236065618693" iyz="0.0" izz="3.160213090851497e-05"/>
+      <origin xyz="0.0 0.0 -0.09076859161105" rpy="0.0 0.0 0.0"/>
+      <mass value="0.104214418432"/>
+      <inertia ixx="0.0003947563606562" ixy="0.0" ixz="0.0" iyy="0.0003936223606562" iyz="0.0" izz="3.160213090851e-05"/>
     </inertial>
     <visual name="link_right_arm_6_printed">
       <geometry>
         <box size="0.1948 0.04 0.04"/>
       </geometry>
-      <origin xyz="0.0 0.0 -0.0774" rpy="3.141592653589793 1.5707963267948966 0.0"/>
+      <origin xyz="0.0 0.0 -0.0774" rpy="3.14159265359 1.570796326795 0.0"/>
       <material name="printed"/>
     </visual>
     <visual name="servo_gripper">
       <geometry>
         <box size="0.02 0.034 0.026"/>
       </geometry>
-      <origin xyz="0.0 0.0 -0.1548" rpy="0.0 -0.0 0.0"/>
+      <origin xyz="0.0 0.0 -0.1548" rpy="0.0 0.0 0.0"/>
       <material name="servo"/>
     </visual>
   </link>
@@ -174,61 +174,61 @@
   <joint name="right_arm_0" type="revolute">
     <parent link="link_torso_5"/>
     <child link="link_right_arm_0"/>
-    <origin xyz="0.0 -0.22 0.080073451539" rpy="0.0 -0.0 0.0"/>
-    <axis xyz="0.0 0.939692621762824 -0.3420201406416154"/>
+    <origin xyz="0.0 -0.22 0.080073451539" rpy="0.0 0.0 0.0"/>
+    <axis xyz="0.0 0.9396926217628 -0.3420201406416"/>
     <limit effort="4.1" velocity="3.141592654" lower="-3.141592654" upper="3.141592654"/>
   </joint>
   <joint name="right_arm_1" type="revolute">
     <parent link="link_right_arm_0"/>
     <child link="link_right_arm_1"/>
-    <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="1.0 0.0 0.0"/>
     <limit effort="4.1" velocity="3.141592654" lower="-3.141592654" upper="0.017453293"/>
   </joint>
   <joint name="right_arm_2" type="revolute">
     <parent link="link_right_arm_1"/>
     <child link="link_right_arm_2"/>
-    <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit effort="4.1" velocity="3.141592654" lower="-3.141592654" upper="3.141592654"/>
   </joint>
   <joint name="right_arm_3" type="revolute">
     <parent link="link_right_arm_2"/>
     <child link="link_right_arm_3"/>
-    <origin xyz="0.031 0.0 -0.276" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.031 0.0 -0.276" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 1.0 0.0"/>
     <limit effort="4.1" velocity="3.141592654" lower="-2.617993878" upper="0.017453293"/>
   </joint>
   <joint name="right_arm_4" type="revolute">
     <parent link="link_right_arm_3"/>
     <child link="link_right_arm_4"/>
-    <origin xyz="-0.031 0.0 -0.256" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="-0.031 0.0 -0.256" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit effort="0.52" velocity="6.283185308" lower="-3.141592654" upper="3.141592654"/>
   </joint>
   <joint name="right_arm_5" type="revolute">
     <parent link="link_right_arm_4"/>
     <child link="link_right_arm_5"/>
-    <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 1.0 0.0"/>
     <limit effort="0.52" velocity="6.283185308" lower="-1.570796327" upper="1.919862177"/>
   </joint>
   <joint name="right_arm_6" type="revolute">
     <parent link="link_right_arm_5"/>
     <child link="link_right_arm_6"/>
-    <origin xyz="0.0 0.0 0.0" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
     <axis xyz="0.0 0.0 1.0"/>
     <limit effort="0.52" velocity="2.094395102" lower="-2.70526034" upper="2.70526034"/>
   </joint>
   <joint name="ft_sensor_right_mount" type="fixed">
     <parent link="link_right_arm_6"/>
     <child link="ft_sensor_right"/>
-    <origin xyz="0.0 0.0 -0.1087" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 -0.1087" rpy="0.0 0.0 0.0"/>
   </joint>
   <joint name="ee_right_mount" type="fixed">
     <parent link="ft_sensor_right"/>
     <child link="ee_right"/>
-    <origin xyz="0.0 0.0 -0.0461" rpy="0.0 -0.0 0.0"/>
+    <origin xyz="0.0 0.0 -0.0461" rpy="0.0 0.0 0.0"/>
   </joint>
   <material name="printed">
     <color rgba="0.95 0.55 0.15 1.0"/>

@@ -133,9 +133,29 @@ def build_leader_urdf(
     urdf = yourdfpy.URDF(robot=robot, build_scene_graph=False, build_collision_scene_graph=False,
                          load_meshes=False, load_collision_meshes=False)
     tree = urdf.write_xml()
+    _round_numbers(tree)
     tree.getroot().addprevious(etree.Comment(f" {header} "))
     text = etree.tostring(tree, pretty_print=True, xml_declaration=True, encoding="UTF-8").decode("utf-8")
     return LeaderBuild(text=text, parts=tuple(parts), body_links=tuple(b.link for b in bodies))
+
+
+SIGNIFICANT_DIGITS = 13
+
+
+def _round_numbers(tree) -> None:
+    """Every number in the URDF to 13 significant digits (1e-13 relative; joint origins stay
+    well inside the 1e-9 the tests hold the kinematics to). The last bits of a float differ
+    between CPUs (numpy picks its SIMD kernels for arctan2 and norms at run time), and the
+    committed leader arms must come out the same wherever they are generated."""
+    for element in tree.getroot().iter():
+        for name, value in element.attrib.items():
+            words = value.split()
+            try:
+                numbers = [float(w) for w in words]
+            except ValueError:
+                continue
+            if numbers:
+                element.set(name, " ".join(repr(float(f"{x:.{SIGNIFICANT_DIGITS}g}") + 0.0) for x in numbers))
 
 
 def _scaled(origin: np.ndarray, scale: float) -> np.ndarray:
