@@ -30,7 +30,7 @@ def test_a_stop_waits_for_a_writer_that_still_writes_and_commits_the_episode(tmp
     specs = recorder_specs(cfg, synthetic.streams(LOAD))
     for spec in specs:
         if spec.name.startswith("writer"):
-            spec.target, spec.options["write_s"] = "tests.procs:SlowStoppingWriter", 1.0
+            spec.target, spec.options["write_s"] = "tests.procs:SlowStoppingWriter", 2.0  # s, under close_timeout; a block is one write
     grace = specs[0].stop_grace
     episode = tmp_path / "cloth" / "episode_000001"
     seen: dict = {}
