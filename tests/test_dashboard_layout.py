@@ -159,9 +159,9 @@ EPISODES = [{"episode": "episode_000011", "outcome": "success", "committed": Tru
 
 def test_an_episode_as_it_closes_is_one_line_with_its_count():
     """What `modpack record` prints per episode without the live view (a log, a recipe)."""
-    ok, cut = ({**e, "number": n} for n, e in enumerate(EPISODES, start=11))
-    assert render(episode_line(ok, 20), 200).strip() == "episode_000011: success, 10.0 s, committed (11 of 20)"
-    text = render(episode_line(cut), 400).strip()
+    ok, cut = EPISODES
+    assert render(episode_line(ok, 11, 20), 200).strip() == "episode_000011: success, 10.0 s, committed (11 of 20)"
+    text = render(episode_line(cut, 12), 400).strip()
     assert text.startswith("episode_000012: unlabelled, 61.2 s, NOT committed (12): writer-cam0: camera/left_wrist")
 
 

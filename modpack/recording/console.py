@@ -89,12 +89,13 @@ def record_panel(report: Optional[dict]) -> Group:
     return Group(*parts)
 
 
-def episode_line(e: dict, total: Optional[int] = None) -> Text:
+def episode_line(e: dict, number: Optional[int] = None, total: Optional[int] = None) -> Text:
     """One episode as it closes, for a terminal without the live view (a log, a recipe's
-    pipe): `episode_000003: success, 61.2 s, committed (3 of 20)`."""
+    pipe): `episode_000003: success, 61.2 s, committed (3 of 20)`; `number` is its place in
+    this run, `total` the episodes asked for (None: no count, or no "of")."""
     committed = "committed" if e.get("committed") else "NOT committed"
     of = f" of {total}" if total else ""
-    count = f" ({e['number']}{of})" if e.get("number") else ""
+    count = f" ({number}{of})" if number else ""
     errors = "; ".join(e.get("errors", []))
     line = Text(f"{e['episode']}: {e.get('outcome') or 'unlabelled'}, {fmt(e.get('duration_s'))} s, {committed}{count}")
     if errors or not e.get("committed"):

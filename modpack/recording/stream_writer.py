@@ -136,8 +136,13 @@ class StreamWriter:
             self.settings.image_codec, self.settings.image_quality,
         )
         self.columns = columns
-        self.arrays = layout.stream_arrays(self.group)
-        # a backlog is written a shard at a time (zarr rewrites a whole shard to add to it)
+        # Every row is data: without write_empty_chunks zarr compares each chunk with the fill
+        # value before writing it, which doubled the cost of a camera's block (43 against 21 ms
+        # for 30 frames here). The setting lives in the Array object, not in the stored
+        # metadata, so the arrays listed from the store need it again.
+        self.arrays = {name: arr.with_config({"write_empty_chunks": True})
+                       for name, arr in layout.stream_arrays(self.group).items()}
+        # a backlog is written at most a shard's rows at a time (see flush)
         self.piece_rows = max(a.shards[0] if a.shards else a.chunks[0] for a in self.arrays.values())
 
     def flush(self) -> int:
@@ -153,11 +158,11 @@ class StreamWriter:
         try:
             if self.group is None:
                 self._create(rows[0][0], len(rows))
-            i = 0
-            while i < len(rows):  # pieces end on shard boundaries: no shard is rewritten for a piece
-                end = min(len(rows), i + self.piece_rows - (self.health.rows % self.piece_rows))
-                self._write(rows[i:end])
-                i = end
+            # One write a flush: a block that crosses a shard boundary costs zarr no more than
+            # an aligned one (it rewrites the shard it ends in either way), while each extra
+            # write costs a metadata update and a filesystem sync.
+            for i in range(0, len(rows), self.piece_rows):
+                self._write(rows[i:i + self.piece_rows])
         except OSError as err:
             self.error = f"{self.stream}: {err.strerror or err} ({type(err).__name__})"
             raise StreamWriteError(self.error) from None
@@ -186,14 +191,16 @@ class StreamWriter:
             layout.sync_filesystem(self.episode)
 
     def _reserve_rows(self, n: int) -> None:
-        """Grow the arrays a shard ahead of the rows, not at every flush: a resize rewrites each
-        array's metadata (a few ms apiece). Rows past `rows` are not data; finish() and the
-        recovery trim them."""
+        """Grow the arrays ahead of the rows, not at every flush: a resize rewrites each
+        array's metadata (a few ms apiece). The capacity at least doubles, so an episode of
+        any length resizes a few times, not once a shard; capacity that holds no rows costs
+        nothing on disk (no chunk is written for it). Rows past `rows` are not data; finish()
+        and the recovery trim them."""
         arr = next(iter(self.arrays.values()))
         if arr.shape[0] >= n:
             return
         step = arr.shards[0] if arr.shards else arr.chunks[0]
-        capacity = (n // step + 1) * step
+        capacity = (max(n, 2 * arr.shape[0]) // step + 1) * step
         for a in self.arrays.values():
             a.resize((capacity, *a.shape[1:]))
             self._on_write()

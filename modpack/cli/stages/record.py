@@ -82,7 +82,7 @@ def run_with_recorder(cfg, specs):
         with KeyReader() as keys:
             # without the live view (a log, a recipe's pipe), one line as each episode closes
             announce = None if show_live else (
-                lambda e, n: console.print(episode_line({**e, "number": n}, cfg.episodes or None)))
+                lambda e, n: console.print(episode_line(e, n, cfg.episodes or None)))
             link = RecorderLink(keys, announce)
             if show_live:
                 with Live(console=console, refresh_per_second=4, transient=True) as live:
