@@ -40,8 +40,15 @@ install: $(STAMP)
 demo: install
 	$(BIN)/modpack teleop robot=arx5 "modules=[arms,base,head]" operator=scripted duration=10
 
+# The suite runs on TEST_JOBS workers, each taking whole test files (a file's fixtures are set
+# up once). Two, for a two-core machine: the suite is mostly real processes starting, so it
+# keeps both cores busy (serially it used one, 29 min; on two workers 20 min here).
+# make test TEST_JOBS=0 runs it serially, in one process; TEST_JOBS=4 on a machine with the cores.
+TEST_JOBS ?= 2
+PYTEST   := $(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile
+
 test: install system-deps
-	$(BIN)/python -m pytest -q
+	$(PYTEST)
 
 # The suite with one CPU-bound process beside it (a shared CI host), RUNS times; stops at the
 # first failing run. make test-loaded RUNS=5
@@ -49,10 +56,10 @@ RUNS ?= 1
 test-loaded: install system-deps
 	@$(BIN)/python -c "while True: pass" & hog=$$!; trap "kill $$hog" EXIT; \
 	for i in $$(seq 1 $(RUNS)); do echo "test-loaded: run $$i of $(RUNS), one CPU-bound process beside it"; \
-		$(BIN)/python -m pytest -q -p no:cacheprovider || exit 1; done
+		$(PYTEST) -p no:cacheprovider || exit 1; done
 
 test-fast: install
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(PYTEST) -m "not slow"
 
 bench: install
 	$(BIN)/modpack bench bus

@@ -25,6 +25,14 @@ def _point_home_at(mp: pytest.MonkeyPatch, home) -> None:
         mp.setenv(var, str(home / sub))
 
 
+def pytest_collection_modifyitems(items):
+    """Files that hold slow tests run first (the order within each group is kept). `make test`
+    runs two workers that take whole files (`-n 2 --dist loadfile`): with the long files first,
+    the short ones share out at the end, rather than one worker finishing a long file alone."""
+    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow_files)
+
+
 @pytest.fixture(scope="session", autouse=True)
 def session_home(tmp_path_factory):
     """A temporary home for the session's and modules' fixtures (set up before any test's)."""

@@ -208,6 +208,7 @@ def test_the_plan_runs_the_expert_only_with_its_devices_in_a_simulated_task(herm
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # 102 s alone; 240 s beside the other test worker (make test), more beside other load
 def test_one_seeded_cloth_episode_through_the_stack_succeeds(tmp_path, hermetic_home):
     """The expert moves the emulated leader arms, the scripted phone and the scripted headset;
     the recorder labels the episode with the task's success check."""
@@ -216,7 +217,7 @@ def test_one_seeded_cloth_episode_through_the_stack_succeeds(tmp_path, hermetic_
     proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "record", *CFG, "modules=[arms,base,head]",
                            "episodes=1", "duration=110", "task.max_episode_s=110", f"record.root={tmp_path}",
                            "dashboard=false", "modules.arms.comm_retries=20", *cameras],
-                          capture_output=True, text=True, timeout=400)
+                          capture_output=True, text=True, timeout=850)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     attrs = zarr.open_group(str(tmp_path / "cloth" / "episode_000001"), mode="r").attrs
     assert attrs["sim"]["seed"] == 1
