@@ -80,22 +80,38 @@ def _run_and_kill(seed: int, root) -> tuple[float, object, str]:
     out: dict = {}
 
     def kill() -> None:
-        if not wait_for(lambda: (ds_path / "episode_000002").is_dir() or sup.phase == "stopping", 120):
+        first, second = ds_path / "episode_000001", ds_path / "episode_000002"
+        if not wait_for(lambda: layout.is_committed(first) or sup.phase == "stopping", 120):
             return
         if sup.phase == "stopping":
             return
-        opened = time.monotonic()  # the second episode is open: the kill comes `delay` s into it
-        out["before"] = _digest(Dataset(ds_path).episode("1"))  # (reading it takes time on a loaded machine)
-        time.sleep(max(0.0, opened + delay - time.monotonic()))
+        # The first episode's digest, taken as soon as it is committed: reading it takes time on
+        # a loaded machine, and taken after the second episode opened (as it was) it pushed the
+        # kill past that episode's end (seed 8 under `make test`'s two workers: the second
+        # episode was committed before the kill).
+        out["before"] = _digest(Dataset(ds_path).episode("1"))
+        def started():
+            try:
+                return layout.episode_attrs(second).get("started_monotonic") if second.is_dir() else None
+            except layout.LayoutError:  # being created
+                return None
+
+        if not wait_for(lambda: started() is not None or sup.phase == "stopping", 120) or sup.phase == "stopping":
+            return
+        # the kill comes `delay` s into the second episode, by the recorder's own start stamp
+        # (CLOCK_MONOTONIC is the machine's: the same clock in every process)
+        time.sleep(max(0.0, float(started()) + delay - time.monotonic()))
         pid = sup.processes[target].pid
         out["killed_at"] = time.monotonic()
         os.kill(pid, signal.SIGKILL)
+        out["late"] = layout.is_committed(second)  # the host held this thread past the episode's end
 
     killer = threading.Thread(target=kill, daemon=True)
     killer.start()
     report = sup.run(duration=120)
     killer.join(5)
     assert "killed_at" in out, [f.reason for f in report.failures]
+    assert not out["late"], "the kill came after the second episode was committed: the trial tested nothing"
     return out["killed_at"], report, out["before"]
 
 
