@@ -149,6 +149,12 @@ def _yield_cpu(policy: str = "batch") -> None:
         pass
 
 
+def set_background_policy(policy: str) -> None:
+    """Move the calling thread of a background process to another class ("batch" or "idle"),
+    e.g. a renderer that SCHED_IDLE starves on a host with no idle time (see renderer.py)."""
+    _yield_cpu(policy)
+
+
 def _unyield_cpu() -> None:
     """The normal scheduling class again for this thread (what it stops with gets a fair share)."""
     try:

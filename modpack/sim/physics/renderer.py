@@ -20,7 +20,7 @@ import numpy as np
 from modpack.bus import keys
 from modpack.bus.messages import CameraFrame, DepthFrame, SimState
 from modpack.robots.model import RobotModel
-from modpack.runtime.process import LoopProcess
+from modpack.runtime.process import LoopProcess, set_background_policy
 from modpack.sim.physics.follower import build_task
 from modpack.sim.physics.offscreen import OffscreenRenderer
 from modpack.sim.physics.scene import DEPTH_MAX_MM, SimScene
@@ -38,10 +38,21 @@ def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
     return mm.astype(np.uint16)
 
 
+# The renderer draws at SCHED_IDLE while its frames come on time: only CPU time nothing else
+# wants, so it never delays the bridge. On a host with no idle time (a CPU-bound job beside the
+# whole stack) SCHED_IDLE alone drew no frame at all: deploy halted on a stale camera and the
+# renderer missed its stop budget. So it starts at SCHED_BATCH (a fair share that still never
+# preempts a waking control loop: the first frames also start the GL context), goes idle once
+# frames come on time, and takes the fair share again while a due frame waits too long.
+STARVED_AFTER_S = 0.5  # s a due frame may wait before the renderer takes a fair share
+FAIR_SHARE_MIN_S = 2.0  # s it keeps the fair share once taken, before it tries idle again
+IDLE_POLICY = "idle"
+
+
 class CameraRenderer(LoopProcess):
     kind = "renderer"
     background = True  # bulk work: a waking control loop preempts it (runtime/process.py)
-    background_policy = "idle"  # frames may come late; the bridge's ticks may not
+    background_policy = "batch"  # from setup on; IDLE_POLICY while frames come on time (see above)
 
     def __init__(self, cfg, bus, name, options=None):
         super().__init__(cfg, bus, name, options)
@@ -49,6 +60,8 @@ class CameraRenderer(LoopProcess):
         self.rate_hz = max(float(c.rate_hz) for c in self.cameras.values())
         self.frames = 0
         self.render_ms = 0.0
+        self.fair_share_since: float | None = None  # monotonic s: drawing at SCHED_BATCH since (None: idle)
+        self.fair_share_times = 0  # how often starvation moved it there
 
     def setup(self) -> None:
         task = build_task(self.cfg.get("task"))
@@ -62,6 +75,7 @@ class CameraRenderer(LoopProcess):
                 self.renderers[size] = OffscreenRenderer(self.scene.m, *size)
         self.periods = {name: 1.0 / float(c.rate_hz) for name, c in self.cameras.items()}
         self.next_frame = {name: 0.0 for name in self.cameras}
+        self.fair_share_since = time.monotonic()  # the runtime starts it at background_policy ("batch")
         self.state_sub = self.bus.subscribe(keys.SIM_STATE, SimState)
         self.rgb_pubs = {name: self.bus.publisher(keys.camera_stream(name), CameraFrame) for name in self.cameras}
         self.depth_pubs = {name: self.bus.publisher(keys.depth_stream(name), DepthFrame)
@@ -89,6 +103,9 @@ class CameraRenderer(LoopProcess):
         due = [n for n, t in self.next_frame.items() if now >= t]
         if not due:
             return
+        drawn_before = [self.next_frame[n] for n in due if self.next_frame[n] > 0.0]  # 0: its first frame
+        if drawn_before:
+            self._keep_a_share(now, now - min(drawn_before))
         if state.stamp != self._last_stamp:
             self._apply(state)
             self._last_stamp = state.stamp
@@ -104,11 +121,24 @@ class CameraRenderer(LoopProcess):
             self.frames += 1
             self.render_ms += 1000 * (time.perf_counter() - t0)
 
+    def _keep_a_share(self, now: float, late: float) -> None:
+        """SCHED_BATCH while frames are starved (`late`: s the oldest due frame waited), SCHED_IDLE
+        once they come on time after FAIR_SHARE_MIN_S at the fair share."""
+        if self.fair_share_since is None:
+            if late > STARVED_AFTER_S:
+                set_background_policy("batch")
+                self.fair_share_since = now
+                self.fair_share_times += 1
+        elif late < min(self.periods.values()) and now - self.fair_share_since > FAIR_SHARE_MIN_S:
+            set_background_policy(IDLE_POLICY)
+            self.fair_share_since = None
+
     def status(self) -> str:
         if self.seed is None:
             return "waiting for sim/state"
         mean = self.render_ms / self.frames if self.frames else 0.0
-        return f"{self.frames} frames, {mean:.1f} ms each"
+        starved = f"; starved {self.fair_share_times}x, drawn at a fair share then" if self.fair_share_times else ""
+        return f"{self.frames} frames, {mean:.1f} ms each{starved}"
 
     def teardown(self) -> None:
         for r in self.renderers.values():
