@@ -42,7 +42,7 @@ demo: install
 
 # The suite runs on TEST_JOBS workers, each taking whole test files (a file's fixtures are set
 # up once). Two, for a two-core machine: the suite is mostly real processes starting, so it
-# keeps both cores busy (serially it used one, 29 min; on two workers 20 min here).
+# keeps both cores busy (serially it used one, 29 min; on two workers 18-23 min here).
 # make test TEST_JOBS=0 runs it serially, in one process; TEST_JOBS=4 on a machine with the cores.
 TEST_JOBS ?= 2
 PYTEST   := $(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile

@@ -90,6 +90,7 @@ def _run_and_kill(seed: int, root) -> tuple[float, object, str]:
         # kill past that episode's end (seed 8 under `make test`'s two workers: the second
         # episode was committed before the kill).
         out["before"] = _digest(Dataset(ds_path).episode("1"))
+
         def started():
             try:
                 return layout.episode_attrs(second).get("started_monotonic") if second.is_dir() else None

@@ -147,7 +147,7 @@ class StreamWriter:
 
     def flush(self) -> int:
         """Write the buffered rows; returns how many. Raises StreamWriteError on a write error.
-        A backlog (a loaded host's writer falls behind) is written a shard at a time, each piece
+        A backlog (a loaded host's writer falls behind) is written a shard's worth of rows at a time, each piece
         whole (rows, metadata, fsync) before the next: every zarr write stays about as short as
         a normal flush's, so progress shows at the same pace however long the backlog, and a
         writer killed mid-backlog keeps every piece before."""

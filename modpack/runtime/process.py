@@ -141,18 +141,23 @@ class _StopFlag:
 
 def _yield_cpu(policy: str = "batch") -> None:
     """BACKGROUND_NICE and SCHED_BATCH (or SCHED_IDLE) for this thread and every thread it
-    starts from now on (Linux: per thread; no privilege needed)."""
+    starts from now on (Linux: per thread; no privilege needed). Once, after setup: os.nice
+    adds to the niceness."""
     try:
         os.nice(BACKGROUND_NICE)
-        os.sched_setscheduler(0, os.SCHED_IDLE if policy == "idle" else os.SCHED_BATCH, os.sched_param(0))
-    except (OSError, AttributeError):
+    except OSError:
         pass
+    set_background_policy(policy)
 
 
 def set_background_policy(policy: str) -> None:
-    """Move the calling thread of a background process to another class ("batch" or "idle"),
-    e.g. a renderer that SCHED_IDLE starves on a host with no idle time (see renderer.py)."""
-    _yield_cpu(policy)
+    """Move the calling thread of a background process to SCHED_BATCH or ("idle") SCHED_IDLE,
+    its niceness unchanged: e.g. a renderer that SCHED_IDLE starves on a host with no idle time
+    (see renderer.py)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE if policy == "idle" else os.SCHED_BATCH, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
 
 
 def _unyield_cpu() -> None:
