@@ -33,7 +33,7 @@ pytestmark = pytest.mark.slow
 
 TRIALS = 20
 FLUSH = 1.0  # s, record.flush_interval in these runs (the default)
-EPISODE = 2.5  # s, each episode's duration
+EPISODE = 4.0  # s, each episode's duration
 # A writer flushes once FLUSH has passed since its last flush, between two 20 ms ticks, and a
 # flush in progress when the kill lands is lost with it: the bound is FLUSH plus how long that
 # writer's flushes take (a loaded machine makes them slow; the longest it made in the first
@@ -44,6 +44,11 @@ TICK_SLACK = 0.2  # s
 # hundred ms. Half a flush interval: a survivor that lost its unflushed rows would lose up to
 # FLUSH, so over the trials that would show.
 SURVIVOR_GAP = 0.5 * FLUSH
+# How long the killing thread may be held past its time before the episode ends without it (on
+# `make test`'s two workers a margin of 0.4 s was not enough: seed 3's kill came after the commit).
+KILL_MARGIN = 1.5  # s
+# A trial whose kill still came after the episode's commit tested nothing: it runs again.
+ATTEMPTS = 2
 TARGETS = ("writer-state", "writer-cam0", "recorder")
 SOURCE = {"cameras": 2, "depth": 1, "joints": 2, "wrenches": 1, "width": 96, "height": 64}
 
@@ -62,10 +67,13 @@ def _writer_of(stream: str) -> str:
 
 def _plan(seed: int) -> tuple[str, float]:
     rng = random.Random(seed)
-    return rng.choice(TARGETS), rng.uniform(0.05, EPISODE - 0.4)  # which process, s into the second episode
+    # which process, and when: s into the second episode, at least KILL_MARGIN before its end
+    return rng.choice(TARGETS), rng.uniform(0.05, EPISODE - KILL_MARGIN)
 
 
-def _run_and_kill(seed: int, root) -> tuple[float, object, str]:
+def _run_and_kill(seed: int, root) -> tuple[float, object, str, bool]:
+    """(when the kill landed, the run's report, the first episode's digest, whether the kill came
+    too late: after the second episode's commit)"""
     target, delay = _plan(seed)
     cfg = compose(["robot=arx5", "task=cloth", f"record.root={root}", f"record.flush_interval={FLUSH}",
                    "record.settle_time=0.2", "episodes=3", f"duration={EPISODE}", "bus.listen=[tcp/127.0.0.1:0]",
@@ -112,16 +120,21 @@ def _run_and_kill(seed: int, root) -> tuple[float, object, str]:
     report = sup.run(duration=120)
     killer.join(5)
     assert "killed_at" in out, [f.reason for f in report.failures]
-    assert not out["late"], "the kill came after the second episode was committed: the trial tested nothing"
-    return out["killed_at"], report, out["before"]
+    return out["killed_at"], report, out["before"], out["late"]
 
 
 @pytest.mark.parametrize("seed", range(TRIALS))
 def test_sigkill_of_a_recorder_process_loses_at_most_one_flush(seed, tmp_path):
     target, _ = _plan(seed)
-    killed_at, report, before = _run_and_kill(seed, tmp_path)
+    for attempt in range(ATTEMPTS):
+        root = tmp_path / f"attempt{attempt}"
+        killed_at, report, before, late = _run_and_kill(seed, root)
+        if not late:
+            break
+        print(f"seed {seed}: the kill came after the second episode was committed (a void trial): again")
+    assert not late, f"the kill came after the second episode was committed {ATTEMPTS} times: the trial tested nothing"
     assert [(f.process, f.reason) for f in report.failures] == [(target, "killed by SIGKILL")]
-    ds_path = tmp_path / "cloth"
+    ds_path = root / "cloth"
     ds = Dataset(ds_path)
     first = ds.episode("1")
     assert first.committed and check_episode(first).ok and _digest(first) == before  # untouched

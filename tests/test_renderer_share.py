@@ -46,3 +46,29 @@ def test_a_starved_frame_takes_a_fair_share_until_frames_come_on_time(monkeypatc
     assert calls == ["batch", "idle"] and r.fair_share_since is None
     r._keep_a_share(20.0, STARVED_AFTER_S + 1.0)  # starved again
     assert calls == ["batch", "idle", "batch"] and r.fair_share_times == 2
+
+
+def test_once_stopping_a_worker_stays_in_the_normal_class(monkeypatch):
+    """A renderer step that runs after the stop signal's handler (which moved the thread back to
+    SCHED_OTHER) must not put it back at SCHED_IDLE: the teardown would starve on a busy host."""
+    import os
+    import threading
+
+    from modpack.runtime import process
+
+    monkeypatch.setattr(process, "_stopping", False)
+    seen: dict = {}
+
+    def worker() -> None:  # a thread of its own: the class is per thread, the test's stays as it is
+        process.set_background_policy("idle")
+        seen["before"] = os.sched_getscheduler(0)
+        flag = process._StopFlag()  # the stop signal's handler, as the worker installs it
+        flag.yielding = True
+        flag(None, None)
+        process.set_background_policy("idle")  # a late step's move
+        seen["after"] = os.sched_getscheduler(0)
+
+    t = threading.Thread(target=worker)
+    t.start()
+    t.join(10)
+    assert seen == {"before": os.SCHED_IDLE, "after": os.SCHED_OTHER}

@@ -128,13 +128,17 @@ class _NotStarted(Exception):
     """The run ended before this worker's turn to set up."""
 
 
+_stopping = False  # this worker was told to stop: no more moves to a background class
+
+
 class _StopFlag:
     def __init__(self) -> None:
         self.stop = False
         self.yielding = False  # the main thread runs as background work (SCHED_BATCH or SCHED_IDLE)
 
     def __call__(self, signum, frame) -> None:
-        self.stop = True
+        global _stopping
+        self.stop = _stopping = True
         if self.yielding:
             _unyield_cpu()  # a stop is no background work: SCHED_IDLE would starve the teardown on a busy host
 
@@ -153,11 +157,16 @@ def _yield_cpu(policy: str = "batch") -> None:
 def set_background_policy(policy: str) -> None:
     """Move the calling thread of a background process to SCHED_BATCH or ("idle") SCHED_IDLE,
     its niceness unchanged: e.g. a renderer that SCHED_IDLE starves on a host with no idle time
-    (see renderer.py)."""
+    (see renderer.py). Once the worker is stopping it stays in the normal class: a move back to
+    SCHED_IDLE after the stop signal's handler ran would starve the teardown on a busy host."""
+    if _stopping:
+        return
     try:
         os.sched_setscheduler(0, os.SCHED_IDLE if policy == "idle" else os.SCHED_BATCH, os.sched_param(0))
     except (OSError, AttributeError):
-        pass
+        return
+    if _stopping:  # the signal landed between the check and the call
+        _unyield_cpu()
 
 
 def _unyield_cpu() -> None:
