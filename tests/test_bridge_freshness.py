@@ -108,5 +108,25 @@ def test_a_second_sender_is_refused_until_the_first_goes_quiet():
     assert check.check(*first.send(1000.65)).startswith("a second sender")  # the second commands now
 
 
+def test_a_held_bridge_hands_the_stream_to_no_other_sender():
+    """The bridge's receiving thread is held 0.3 s (a loaded host): the commander's queued
+    commands then arrive at once, all stale, and a capture replayed under another name right
+    after them must still be refused: the commander has not gone quiet."""
+    check = CommandFreshness(TIMEOUT)
+    operator = Sender(offset=0.0, drift=0.0, name="operator@a")
+    attacker = Sender(offset=0.0, drift=0.0, name="attacker@0000")
+    for i in range(50):
+        assert check.check(*operator.send(1000.0 + 0.004 * i)) is None
+    released = 1000.2 + 0.3  # when the held thread runs again
+    for i in range(75):  # what was sent while it was held, in order: the operator's, then the attacker's
+        source, seq, stamp, _ = operator.send(1000.2 + 0.004 * i)
+        late = released + 2e-5 * i - (1000.2 + 0.004 * i)
+        assert (check.check(source, seq, stamp, released + 2e-5 * i) or "").startswith("stale") == (late > TIMEOUT)
+        source, seq, stamp, _ = attacker.send(1000.2 + 0.004 * i)
+        assert check.check(source, seq, stamp, released + 2e-5 * i + 1e-5).startswith("a second sender")
+    assert check.check(*operator.send(released + 0.004)) is None  # the operator's next command
+    assert check.check(*attacker.send(released + 0.006)).startswith("a second sender")
+
+
 def test_a_command_without_a_named_sender_is_refused():
     assert CommandFreshness(TIMEOUT).check("", 1, 0.0, 1000.0).startswith("no sender")

@@ -12,8 +12,9 @@ crystals drift apart by ~1e-5 s/s), so a clock drift never makes fresh commands 
 - age: at most `max_age` (bus.command_timeout) later than the fastest delivery seen;
 - future: a command that claims to be more than FUTURE earlier than any before (a forged or
   wrapped stamp) is refused and does not move the reference;
-- one commander: while a sender's commands keep coming (within `max_age`), another sender's
-  commands on the same stream are refused; a new one takes over once the first has gone quiet.
+- one commander: while a sender's commands keep coming (within `max_age`; a stale one counts,
+  since its sender has not gone quiet), another sender's commands on the same stream are
+  refused; a new one takes over once the first has gone quiet.
 """
 
 from __future__ import annotations
@@ -74,6 +75,13 @@ class CommandFreshness:
             return f"stamped {reference - delay:.1f} s ahead of the sender's clock"
         age = delay - reference
         if age > self.max_age:
+            if source == self._commander:
+                # Late, but in sequence: the commander still sends. A host that held the bridge
+                # (its receiving thread) past max_age delivers the commander's queued commands
+                # all at once, all stale; were the commander taken for quiet, the next sender
+                # would take the stream over (a replayed capture under another name did, in a
+                # loaded `make test`, and moved the arm 0.18 rad toward the captured pose).
+                sender.last_seq, sender.last_arrival = seq, arrival
             return f"stale: {age * 1e3:.0f} ms old"
         sender.offset, sender.offset_at = min(reference, delay), arrival
         sender.last_seq, sender.last_arrival = seq, arrival
