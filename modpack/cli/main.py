@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+import sys
 
 import typer
 
@@ -12,7 +13,7 @@ from modpack.cli import stages
 from modpack.cli.common import OneLineUsage
 from modpack.cli.help_text import reflow_app
 
-app = typer.Typer(
+_cli = typer.Typer(
     name="modpack",
     cls=OneLineUsage,  # a usage error of any stage (an unknown option, a bad value) is one line, exit 2
     help="Teleoperate a mobile bimanual robot with leader arms, a phone and a headset, on the "
@@ -31,14 +32,38 @@ app = typer.Typer(
 )
 
 
-def _register_stages() -> None:
-    for info in sorted(pkgutil.iter_modules(stages.__path__), key=lambda i: i.name):
-        module = importlib.import_module(f"{stages.__name__}.{info.name}")
-        module.register(app)
+@_cli.callback()
+def _group() -> None:
+    # a callback keeps `modpack` a group of commands when one stage alone is registered (Typer
+    # runs a lone command without its name)
+    pass
 
 
-_register_stages()
-reflow_app(app)  # each paragraph of a command's help wraps at the terminal's width
+_registered: set[str] = set()
+
+
+def _register_stages(argv: list[str] | None = None) -> typer.Typer:
+    """Each stage's file registers the command of its own name. A command line that names a
+    stage imports that file alone: a stage's imports (zarr, the policy, the benches) cost a
+    process start half a second or more, and every `modpack` process would otherwise pay for
+    all of them. Anything else (--help, no arguments, a typo) registers every stage, so that the
+    help lists them all and a typo is told the names."""
+    names = sorted(info.name for info in pkgutil.iter_modules(stages.__path__))
+    if argv and argv[0] in names:
+        names = [argv[0]]
+    for name in names:
+        if name not in _registered:
+            importlib.import_module(f"{stages.__name__}.{name}").register(_cli)
+            _registered.add(name)
+    reflow_app(_cli)  # each paragraph of a command's help wraps at the terminal's width
+    return _cli
+
+
+def __getattr__(name: str):
+    """`from modpack.cli.main import app`: the app with every stage (tests, tools)."""
+    if name == "app":
+        return _register_stages()
+    raise AttributeError(name)
 
 
 def _die_with_runner() -> None:
@@ -56,7 +81,7 @@ def _die_with_runner() -> None:
 
 def main() -> None:
     _die_with_runner()
-    app()
+    _register_stages(sys.argv[1:])()
 
 
 if __name__ == "__main__":
