@@ -94,7 +94,8 @@ class ImportsTorch(LoopProcess):
 
 class RealtimeProbe(LoopProcess):
     """A realtime loop that reports, as its status, what the kernel says is in force while it
-    runs: the CPU wake-up latency (us, PM QoS device) and its own thread's slice (us)."""
+    runs: the CPU wake-up latency (us, PM QoS device), its own thread's slice (us), and its
+    scheduling class and priority (FIFO or OTHER)."""
 
     realtime = True
 
@@ -107,7 +108,10 @@ class RealtimeProbe(LoopProcess):
         from modpack.runtime.realtime import thread_slice_us
         from tests.realtime_probe import effective_latency_us
 
-        self.seen = f"{effective_latency_us()} {thread_slice_us()}"
+        import os
+
+        policy = "FIFO" if os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO else "OTHER"
+        self.seen = f"{effective_latency_us()} {thread_slice_us()} {policy} {os.sched_getparam(0).sched_priority}"
 
     def status(self) -> str:
         return f"in force {self.seen}"

@@ -5,7 +5,11 @@ while that loop runs (real processes, the kernel's own answers)."""
 
 from __future__ import annotations
 
+import os
 import struct
+import subprocess
+import sys
+import threading
 
 import pytest
 
@@ -94,10 +98,96 @@ def test_slice_is_granted_to_this_thread_and_given_back():
 def test_worker_makes_the_configured_requests_while_a_realtime_loop_runs(port):
     before = _quiet_qos(7)
     cfg = compose([f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=20",
-                   "realtime.cpu_wake_latency_us=7", "realtime.cpu_slice_us=300"])
+                   "realtime.cpu_wake_latency_us=7", "realtime.cpu_slice_us=300", "realtime.cpu_fifo_priority=null"])
     report = Supervisor(cfg, [ProcessSpec("probe", "tests.procs:RealtimeProbe")]).run(duration=1.5)
     assert report.ok, report.failures
-    latency, slice_us = report.stats["probe"].status.split("in force ")[-1].split()
+    latency, slice_us, policy, _ = report.stats["probe"].status.split("in force ")[-1].split()
     assert int(latency) == 7
     assert float(slice_us) == 300
+    assert policy == "OTHER"
     assert effective_latency_us() == before  # withdrawn when the loop ended
+
+
+def _can_take_fifo() -> bool:
+    requests = Realtime(None, None, 1).enter_fifo()
+    requests.close()
+    return requests.fifo_refused is None
+
+
+fifo = pytest.mark.skipif(not _can_take_fifo(), reason="SCHED_FIFO needs root, CAP_SYS_NICE or an rtprio limit")
+
+
+def _policy() -> int:
+    return os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
+
+
+def _in_a_thread(fn):
+    """Run fn in a thread of its own (the class is per thread: the test's own stays as it is)."""
+    out: dict = {}
+    t = threading.Thread(target=lambda: out.update(result=fn()))
+    t.start()
+    t.join(30)
+    return out["result"]
+
+
+@fifo
+def test_fifo_is_held_from_enter_fifo_until_close_and_nothing_started_inherits_it():
+    def run():
+        requests = Realtime(None, None, 20).open()
+        before = _policy()
+        requests.enter_fifo()
+        held = (_policy(), os.sched_getparam(0).sched_priority, requests.describe())
+        child = subprocess.run([sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
+                               capture_output=True, text=True, timeout=60).stdout.strip()
+        requests.close()
+        return before, held, int(child), _policy()
+
+    before, held, child, after = _in_a_thread(run)
+    assert before == os.SCHED_OTHER and after == os.SCHED_OTHER
+    assert held[:2] == (os.SCHED_FIFO, 20) and "SCHED_FIFO at priority 20" in held[2]
+    assert child == os.SCHED_OTHER  # SCHED_RESET_ON_FORK
+
+
+@fifo
+def test_a_loop_that_keeps_overrunning_gives_fifo_back_and_says_so():
+    def run():
+        requests = Realtime(None, 150, 20).open().enter_fifo()
+        for _ in range(rt.FIFO_GIVE_UP_OVERRUNS - 1):
+            requests.tick(True)
+        requests.tick(False)  # one on time: the count starts again
+        for _ in range(rt.FIFO_GIVE_UP_OVERRUNS - 1):
+            requests.tick(True)
+        still = _policy()
+        requests.tick(True)
+        given_back = (_policy(), requests.refused, requests.describe())
+        requests.close()
+        return still, given_back
+
+    still, (policy, refused, text) = _in_a_thread(run)
+    assert still == os.SCHED_FIFO
+    assert policy == os.SCHED_OTHER and refused
+    assert f"SCHED_FIFO not held (SCHED_FIFO given back after {rt.FIFO_GIVE_UP_OVERRUNS} overruns in a row)" in text
+
+
+def test_a_refused_fifo_request_is_one_line_and_the_loop_runs(monkeypatch):
+    def refuse(*args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(rt.os, "sched_setscheduler", refuse)
+    requests = Realtime(None, None, 50).open().enter_fifo()
+    assert not requests.fifo_held and requests.refused
+    assert requests.describe() == ("no wake-up latency request; no slice request; SCHED_FIFO not held "
+                                   "(SCHED_FIFO needs root, CAP_SYS_NICE or an rtprio limit)")
+    requests.close()
+    with pytest.raises(ValueError):
+        Realtime(None, None, 99)
+
+
+@pytest.mark.slow
+@fifo
+def test_worker_runs_a_realtime_loop_at_fifo_after_its_setup(port):
+    cfg = compose([f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=20"])  # the default priority
+    report = Supervisor(cfg, [ProcessSpec("probe", "tests.procs:RealtimeProbe")]).run(duration=1.5)
+    assert report.ok, report.failures
+    _, _, policy, priority = report.stats["probe"].status.split("in force ")[-1].split()
+    assert (policy, int(priority)) == ("FIFO", cfg.realtime.cpu_fifo_priority)

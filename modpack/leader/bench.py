@@ -21,11 +21,14 @@ from typing import Optional
 
 import numpy as np
 
+from modpack.config.schema import RealtimeConfig
 from modpack.leader import dxl
 from modpack.leader.dxl import LeaderMotors, load_motors
 from modpack.leader.emulator.bus import EmulatedArm
 from modpack.leader.emulator.physics import DEFAULT_FRICTION, SERVO_FRICTION
 from modpack.paths import leader_arms_dir
+
+DEFAULT_FIFO = RealtimeConfig().cpu_fifo_priority  # what the arms module asks for by default
 
 
 def _controller(motors: LeaderMotors, gravity: bool = True, haptics: bool = False, damping: float = 0.1):
@@ -184,30 +187,32 @@ def _busy_beside(busy: bool):
 
 
 def pacer_floor(rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False,
-                wake_latency_us: Optional[int] = 0, slice_us: Optional[int] = 100) -> dict:
+                wake_latency_us: Optional[int] = 0, slice_us: Optional[int] = 100,
+                fifo_priority: Optional[int] = DEFAULT_FIFO) -> dict:
     """The same RatePacer with no work at all, beside the same busy process and under the same
     realtime requests: the period error this machine alone gives a sleeping loop, the floor
     under the loop's figure."""
     from modpack.runtime.pacing import RatePacer
     from modpack.runtime.realtime import Realtime
 
-    with _busy_beside(busy), Realtime(wake_latency_us, slice_us):
+    with _busy_beside(busy), Realtime(wake_latency_us, slice_us, fifo_priority):
         pacer = RatePacer(rate_hz, window=int(rate_hz * seconds) + 10)
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
             pacer.wait()
     return {"rate_hz": rate_hz, "busy": busy, "ticks_per_s": pacer.measured_rate(),
             "period_err_p50_ms": pacer.period_error_ms(50), "period_err_p99_ms": pacer.period_error_ms(99),
-            "overruns": pacer.overruns}
+            "overruns": pacer.overruns, "late_wakes": int((pacer.lateness_ms() > 0.25e3 / rate_hz).sum())}
 
 
 def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float = 5.0, busy: bool = False,
              arms: int = 2, wake_latency_us: Optional[int] = 0, slice_us: Optional[int] = 100,
-             sync_read: str = "auto", return_delay: Optional[int] = 0) -> dict:
+             sync_read: str = "auto", return_delay: Optional[int] = 0, fifo_priority: Optional[int] = DEFAULT_FIFO) -> dict:
     """The full loop on the emulated bus, paced by RatePacer (sleep, as every process): `arms`
     arms (each on its own pseudo-terminal), read, computed and written per tick; the times
-    returned are per tick (all arms). `wake_latency_us` and `slice_us` are the requests the arms
-    module makes (the `realtime` config; None: none), "realtime" says what was granted;
+    returned are per tick (all arms). `wake_latency_us`, `slice_us` and `fifo_priority` are the
+    requests the arms module makes (the `realtime` config; None: none), "realtime" says what was
+    granted;
     `sync_read` is modules.arms.sync_read, "sync_read" how the driver reads; `return_delay` the
     Return Delay Time (2 us steps) the driver sets (0, as the arms module; None: the servos'
     own, the factory's 250), which the emulator waits before each status packet."""
@@ -222,23 +227,25 @@ def bus_loop(leader: str = "arx5_6dof", rate_hz: float = 500.0, seconds: float =
     motors = load_motors(folder)
     names = ["left_arm", "right_arm"][:arms]
     mid = [0.5 * (j.lower + j.upper) for j in motors.joints]
-    with _busy_beside(busy), Realtime(wake_latency_us, slice_us) as realtime:
-        realtime_note = realtime.describe()
+    with _busy_beside(busy), Realtime(wake_latency_us, slice_us, fifo_priority) as realtime:
         with EmulatorProcess(EmulatorOptions(leader=str(folder), arms=names, q0={a: mid for a in names},
-                                             slice_us=slice_us)) as emu:
+                                             slice_us=slice_us, fifo_priority=fifo_priority)) as emu:
             drivers = [LeaderDriver(a, emu.ports[a], motors, 4_000_000,
                                     [j.current_limit_ma if j.actuated else None for j in motors.joints],
                                     latency_ms=16.0, retries=10, sync_read=sync_read, return_delay=return_delay).open()
                        for a in names]
             read_note = drivers[0].read_note
             ctls = [_controller(motors, haptics=True) for _ in names]
+            realtime_note = realtime.describe()
             try:
                 pacer = RatePacer(rate_hz, window=int(rate_hz * seconds) + 10)
                 bus_t, comp_t, write_t = [], [], []
                 t_end = time.monotonic() + seconds
                 wrench = np.zeros(6)
                 while time.monotonic() < t_end:
+                    overruns = pacer.overruns
                     pacer.wait()
+                    realtime.tick(pacer.overruns > overruns)
                     t0 = time.perf_counter()
                     for drv in drivers:  # as the arms module: every request out, then the replies
                         drv.request()

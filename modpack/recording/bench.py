@@ -17,9 +17,13 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
+from modpack.config.schema import RealtimeConfig
+
+DEFAULT_FIFO = RealtimeConfig().cpu_fifo_priority  # the arms module's SCHED_FIFO priority by default
 LOAD = {"cameras": 4, "depth": 1, "joints": 2, "wrenches": 2, "width": 320, "height": 240,
         "camera_hz": 30.0, "joint_hz": 500.0, "wrench_hz": 100.0}
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -34,23 +38,56 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
-def _arms_loop(seconds: float, out) -> None:
+def _arms_loop(seconds: float, fifo_priority, out) -> None:
     from modpack.leader.bench import bus_loop
 
     try:
-        r = bus_loop("arx5_6dof", 500.0, seconds, busy=False, arms=2)
-        out.put({"p99_ms": r["period_err_p99_ms"], "p50_ms": r["period_err_p50_ms"], "ticks_per_s": r["ticks_per_s"]})
+        r = bus_loop("arx5_6dof", 500.0, seconds, busy=False, arms=2, fifo_priority=fifo_priority)
+        out.put({"p99_ms": r["period_err_p99_ms"], "p50_ms": r["period_err_p50_ms"], "ticks_per_s": r["ticks_per_s"],
+                 "realtime": r["realtime"], "late_wakes": r["late_wakes"], "late_after_stretch": r["late_after_stretch"]})
     except Exception as err:  # reported as a figure that is missing, with the reason
         out.put({"error": f"{type(err).__name__}: {err}"})
 
 
-def arms_loop_beside(seconds: float):
-    """Start the arms loop in its own process; returns (process, queue) to collect its figures."""
-    ctx = mp.get_context("spawn")
-    out = ctx.Queue()
-    proc = ctx.Process(target=_arms_loop, args=(seconds, out), name="bench-arms-loop")
-    proc.start()
-    return proc, out
+def _floor(seconds: float, fifo_priority, out) -> None:
+    from modpack.leader.bench import pacer_floor
+
+    try:
+        r = pacer_floor(500.0, seconds, False, fifo_priority=fifo_priority)
+        out.put({"p99_ms": r["period_err_p99_ms"], "late_wakes": r["late_wakes"]})
+    except Exception as err:
+        out.put({"error": f"{type(err).__name__}: {err}"})
+
+
+class ArmsLoopBeside:
+    """The arms loop in its own process (at SCHED_FIFO `fifo_priority`, as
+    realtime.cpu_fifo_priority; None: the normal class) and, in another, its floor: the same
+    pacer with the same requests and no work, at the same time, so that what the machine alone
+    does to a sleeping loop (a vCPU its host deschedules, the kernel's own work) shows beside
+    the loop's figure."""
+
+    def __init__(self, seconds: float, fifo_priority: Optional[int]):
+        ctx = mp.get_context("spawn")
+        self.out, self.floor_out = ctx.Queue(), ctx.Queue()
+        self.proc = ctx.Process(target=_arms_loop, args=(seconds, fifo_priority, self.out), name="bench-arms-loop")
+        self.floor = ctx.Process(target=_floor, args=(seconds, fifo_priority, self.floor_out), name="bench-floor")
+        self.proc.start()
+        self.floor.start()
+
+    @property
+    def done(self) -> bool:
+        return self.proc.exitcode is not None and self.floor.exitcode is not None
+
+    def figures(self, timeout: float) -> dict:
+        """The loop's figures, with the floor's as floor_p99_ms and floor_late_wakes."""
+        self.proc.join(timeout)
+        self.floor.join(10)
+        loop = self.out.get(timeout=5) if not self.out.empty() else {"error": "no figures"}
+        floor = self.floor_out.get(timeout=5) if not self.floor_out.empty() else {"error": "no floor figures"}
+        if "error" in floor and "error" not in loop:
+            loop["error"] = floor["error"]
+        loop.update({f"floor_{k}": v for k, v in floor.items() if k != "error"})
+        return loop
 
 
 def _config(seconds: float, root: Path, image_codec: str, quality: int):
@@ -61,7 +98,7 @@ def _config(seconds: float, root: Path, image_codec: str, quality: int):
                     "bus.listen=[tcp/127.0.0.1:0]", "dashboard=false"])
 
 
-def source_only(seconds: float, root: Path) -> dict:
+def source_only(seconds: float, root: Path, fifo_priority: Optional[int] = DEFAULT_FIFO) -> dict:
     """The arms loop beside the load generator alone (no recorder): the 'off' case."""
     from modpack.runtime.supervisor import ProcessSpec, Supervisor
 
@@ -70,19 +107,17 @@ def source_only(seconds: float, root: Path) -> dict:
 
     def on_tick(sup) -> None:
         if sup.phase == "running" and state["loop"] is None:
-            state["loop"] = arms_loop_beside(max(1.0, seconds - 2.0))
-        elif state["loop"] is not None and state["loop"][0].exitcode is not None:
+            state["loop"] = ArmsLoopBeside(max(1.0, seconds - 2.0), fifo_priority)
+        elif state["loop"] is not None and state["loop"].done:
             sup.request_stop("arms loop done")
 
     Supervisor(cfg, [ProcessSpec("source", "modpack.recording.synthetic:SyntheticStreams", LOAD)],
                on_tick=on_tick).run(duration=seconds + 120)
-    proc, out = state["loop"]
-    proc.join(10)
-    return out.get(timeout=5) if not out.empty() else {"error": "no figures"}
+    return state["loop"].figures(10)
 
 
 def record_load(seconds: float, root: Path, arms_loop: bool = True, image_codec: str = "jpeg",
-                quality: int = 95) -> dict:
+                quality: int = 95, fifo_priority: Optional[int] = DEFAULT_FIFO) -> dict:
     """Record the load for `seconds` (one episode) beside the arms loop, and measure both."""
     from modpack.datasets.reader import Dataset
     from modpack.recording import layout, synthetic
@@ -103,7 +138,7 @@ def record_load(seconds: float, root: Path, arms_loop: bool = True, image_codec:
             if recording and name not in cpu and proc.pid:
                 cpu[name] = (time.monotonic(), _cpu_seconds(proc.pid))
         if recording and arms_loop and state["loop"] is None:
-            state["loop"] = arms_loop_beside(max(1.0, seconds - 2.0))
+            state["loop"] = ArmsLoopBeside(max(1.0, seconds - 2.0), fifo_priority)
         if recording and layout.is_committed(dataset / "episode_000001") and not state["done"]:
             state["done"] = True
             for name, proc in sup.processes.items():
@@ -114,9 +149,7 @@ def record_load(seconds: float, root: Path, arms_loop: bool = True, image_codec:
 
     report = Supervisor(cfg, specs, on_tick=on_tick).run(duration=seconds + 120)
     if state["loop"] is not None:
-        proc, out = state["loop"]
-        proc.join(seconds + 60)
-        loop = out.get(timeout=5) if not out.empty() else {"error": "no figures"}
+        loop = state["loop"].figures(seconds + 60)
     if not report.ok:
         raise RuntimeError("; ".join(f"{f.process}: {f.reason}" for f in report.failures))
     ep = Dataset(root / "cloth").episode("1")

@@ -257,6 +257,8 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
             if flag.stop:  # told to stop while it was changing class
                 _unyield_cpu()
         _check_no_torch(loop)
+        if requests is not None:
+            requests.enter_fifo()  # after setup: the loop itself, not its set-up, runs ahead of everything
         pacer = RatePacer(loop.rate_hz)
         try:
             ready_conn.send_bytes(READY)
@@ -264,7 +266,10 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
             flag.stop = True
         next_stats = time.monotonic()
         while not flag.stop:
+            overruns = pacer.overruns
             now = pacer.wait()
+            if requests is not None:
+                requests.tick(pacer.overruns > overruns)
             loop.step(now)
             if now >= next_stats:
                 _publish_stats(stats_pub, loop, pacer, bus, now)

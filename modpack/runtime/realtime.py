@@ -17,7 +17,19 @@ Two requests, both from the `realtime` config, both measured by `modpack bench l
   calling thread, the one that runs the loop, and is given back (the kernel's slice again) on
   close.
 
-Neither is required: without them the loop runs, and `Realtime.describe()` says what was not
+A third, for the loop's thread once its setup is done:
+
+- Real-time scheduling class (SCHED_FIFO at a priority). A normal-class thread, even with a
+  short slice, shares a busy CPU with whatever else is runnable: beside a recorder's writers and
+  their bus threads on two cores, the arms loop's period-error p99 went from 0.04 to 2.8 ms
+  (`modpack bench record`). A SCHED_FIFO thread runs as soon as it wakes, ahead of every normal
+  thread. It needs root, CAP_SYS_NICE or an rtprio limit (limits.conf); it is taken with
+  SCHED_RESET_ON_FORK so that nothing the loop starts inherits it. A loop that cannot keep up
+  would, at SCHED_FIFO, take its CPU from everything else, so after FIFO_GIVE_UP_OVERRUNS
+  overruns in a row it gives the class back and says so (the kernel's own throttle, 95 % of each
+  second, is the last guard).
+
+None is required: without them the loop runs, and `Realtime.describe()` says what was not
 granted and why, for the dashboard and the benches.
 """
 
@@ -33,6 +45,7 @@ PM_QOS_DEVICE = "/dev/cpu_dma_latency"
 SCHED_SETATTR = {"x86_64": 314, "aarch64": 274}  # syscall numbers (Python's os module has no sched_setattr)
 SCHED_GETATTR = {"x86_64": 315, "aarch64": 275}
 SCHED_FLAG_RESET_ON_FORK = 0x01
+FIFO_GIVE_UP_OVERRUNS = 50  # ticks in a row that overran their period: the loop gives SCHED_FIFO back
 _SCHED_ATTR = struct.Struct("=IIQiIQQQ")  # sched_attr, first version (48 bytes): size, policy, flags, nice, priority, runtime, deadline, period
 
 
@@ -143,20 +156,29 @@ def _set_slice_ns(runtime_ns: int, tid: int) -> Optional[str]:
 
 
 class Realtime:
-    """Both requests for the loop run by the calling thread, from the `realtime` config (a
-    context manager), held until `close()`, which the same thread calls."""
+    """The requests for the loop run by the calling thread, from the `realtime` config (a
+    context manager): the wake-up latency and the slice from `open()`, SCHED_FIFO from
+    `enter_fifo()` (after the loop's setup: a model compile at SCHED_FIFO would hold a CPU for
+    seconds), all held until `close()`, which the same thread calls."""
 
-    def __init__(self, wake_latency_us: Optional[int] = 0, slice_us: Optional[int] = 100):
+    def __init__(self, wake_latency_us: Optional[int] = 0, slice_us: Optional[int] = 100,
+                 fifo_priority: Optional[int] = None):
         self.wake = WakeLatency(wake_latency_us)
         self.slice_us = None if slice_us is None else int(slice_us)
         self.slice_refused: Optional[str] = None
+        self.fifo_priority = None if fifo_priority is None else int(fifo_priority)
+        if self.fifo_priority is not None and not 1 <= self.fifo_priority <= 98:
+            raise ValueError(f"SCHED_FIFO priority must be in [1, 98], got {self.fifo_priority}")
+        self.fifo_refused: Optional[str] = None  # why the thread is not at SCHED_FIFO (None: it is, or none asked)
+        self.fifo_held = False
+        self._overruns_in_a_row = 0
 
     @classmethod
     def from_config(cls, node) -> "Realtime":
         """From the `realtime` config node (None: ask nothing)."""
         if node is None:
             return cls(None, None)
-        return cls(node.get("cpu_wake_latency_us"), node.get("cpu_slice_us"))
+        return cls(node.get("cpu_wake_latency_us"), node.get("cpu_slice_us"), node.get("cpu_fifo_priority"))
 
     def open(self) -> "Realtime":
         self.wake.open()
@@ -168,14 +190,51 @@ class Realtime:
                 raise
         return self
 
+    def enter_fifo(self) -> "Realtime":
+        """SCHED_FIFO at `fifo_priority` for the calling thread (None asked: nothing)."""
+        if self.fifo_priority is None or self.fifo_held:
+            return self
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(self.fifo_priority))
+        except PermissionError:
+            self.fifo_refused = "SCHED_FIFO needs root, CAP_SYS_NICE or an rtprio limit"
+        except (OSError, AttributeError) as err:
+            self.fifo_refused = f"SCHED_FIFO: {getattr(err, 'strerror', None) or err}"
+        else:
+            self.fifo_held, self.fifo_refused, self._overruns_in_a_row = True, None, 0
+        return self
+
+    def tick(self, overran: bool) -> None:
+        """After each tick of the loop: a loop at SCHED_FIFO that overran FIFO_GIVE_UP_OVERRUNS
+        ticks in a row gives the class back (it would hold its CPU from every other process)."""
+        if not self.fifo_held:
+            return
+        self._overruns_in_a_row = self._overruns_in_a_row + 1 if overran else 0
+        if self._overruns_in_a_row >= FIFO_GIVE_UP_OVERRUNS:
+            self.leave_fifo(f"SCHED_FIFO given back after {FIFO_GIVE_UP_OVERRUNS} overruns in a row")
+
+    def leave_fifo(self, why: Optional[str] = None) -> None:
+        """The normal class again (with the slice asked for, where it was granted)."""
+        if not self.fifo_held:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER | os.SCHED_RESET_ON_FORK, os.sched_param(0))
+        except OSError:
+            pass
+        self.fifo_held = False
+        self.fifo_refused = why
+        if self.slice_us is not None and self.slice_refused is None:
+            self.slice_refused = request_slice(self.slice_us)  # the class change took the slice with it
+
     def close(self) -> None:
+        self.leave_fifo()
         self.wake.close()
         if self.slice_us is not None and self.slice_refused is None:
             reset_slice()
 
     @property
     def refused(self) -> bool:
-        return bool(self.wake.refused or self.slice_refused)
+        return bool(self.wake.refused or self.slice_refused or self.fifo_refused)
 
     def describe(self) -> str:
         """A few words for the dashboard and the benches."""
@@ -185,10 +244,15 @@ class Realtime:
             slice_part = f"{self.slice_us} us slice not granted ({self.slice_refused})"
         else:
             slice_part = f"{self.slice_us} us scheduler slice"
-        return f"{self.wake.describe()}; {slice_part}"
+        parts = [self.wake.describe(), slice_part]
+        if self.fifo_held:
+            parts.append(f"SCHED_FIFO at priority {self.fifo_priority}")
+        elif self.fifo_refused:
+            parts.append(f"SCHED_FIFO not held ({self.fifo_refused})")
+        return "; ".join(parts)
 
     def __enter__(self) -> "Realtime":
-        return self.open()
+        return self.open().enter_fifo()
 
     def __exit__(self, *exc) -> None:
         self.close()

@@ -15,6 +15,7 @@ import typer
 from rich.table import Table
 
 from modpack.cli.common import BenchProgress, OneLineUsage, console, fail, user_errors
+from modpack.config.schema import RealtimeConfig
 from modpack.runtime.ports import free_tcp_port
 
 # Seconds a step takes besides what it measures (starting processes, building models), or
@@ -42,6 +43,16 @@ IK_S, VIDEO_START_S = 7.0, 5.0
 SIM_STEPS_S, SIM_STACK_START_S = (9.0, 11.0, 5.0), 20.0
 RECORD_START_S, CODECS_S = 20.0, (3.0, 10.0)  # s: synthetic frames, then MuJoCo renders
 DEPLOY_MODEL_S, DEPLOY_START_S = 40.0, 30.0  # s: the default policy made, a deploy run's start and stop
+
+
+FIFO_DEFAULT = RealtimeConfig().cpu_fifo_priority or -1  # the --fifo-priority options' default: the config's
+
+
+def _fifo_option(priority: int, bench: str) -> Optional[int]:
+    """--fifo-priority: -1 is the normal class, 1 to 98 a SCHED_FIFO priority."""
+    if priority == 0:
+        raise fail(f"{bench}: --fifo-priority must be 1 to 98, or -1 for the normal class", code=2)
+    return None if priority < 0 else priority
 
 
 def register(app: typer.Typer) -> None:
@@ -104,6 +115,10 @@ def register(app: typer.Typer) -> None:
             100, min=-1, max=100000,
             help="Scheduler slice (us) the loop and the emulator ask for, as realtime.cpu_slice_us; -1: none."),
         sync_read: str = typer.Option("auto", help="modules.arms.sync_read: auto, fast or plain."),
+        fifo_priority: int = typer.Option(
+            FIFO_DEFAULT, min=-1, max=98,
+            help="SCHED_FIFO priority of the loop (and of the floor's pacer), as realtime.cpu_fifo_priority; "
+                 "-1: the normal class, to see what it buys."),
     ) -> None:
         """The arms loop on the emulated servo bus, at 500 Hz and 1 kHz.
 
@@ -115,6 +130,7 @@ def register(app: typer.Typer) -> None:
         same tick needs on real servos."""
         wake = None if wake_latency_us < 0 else wake_latency_us
         slice_req = None if slice_us < 0 else slice_us
+        fifo = _fifo_option(fifo_priority, "bench leader")
         if slice_req is not None and slice_req < 100:
             raise fail("bench leader: --slice-us must be at least 100 (the kernel's shortest slice), or -1", code=2)
         import yaml
@@ -156,13 +172,13 @@ def register(app: typer.Typer) -> None:
                 beside = ", beside a busy process" if busy else ""
                 progress(f"{rate:g} Hz{beside}: the pacer alone (the floor)")
                 try:
-                    floor = pacer_floor(rate, seconds, busy, wake, slice_req)
+                    floor = pacer_floor(rate, seconds, busy, wake, slice_req, fifo)
                 except RuntimeError as err:
                     raise fail(f"bench leader: {err}", code=1) from None
                 progress(f"{rate:g} Hz{beside}: the arms loop on the emulated bus")
                 try:
                     r = loops[rate, busy] = bus_loop(leader_arm, rate, seconds, busy, arms=arms, wake_latency_us=wake,
-                                                     slice_us=slice_req, sync_read=sync_read)
+                                                     slice_us=slice_req, sync_read=sync_read, fifo_priority=fifo)
                 except (DriverError, RuntimeError) as err:  # EmulatorError, a busy process that did not start
                     raise fail(f"bench leader: {err}", code=1) from None
                 table.add_row(f"{rate:g}", "yes" if busy else "no", f"{r['ticks_per_s']:.0f}",
@@ -176,7 +192,7 @@ def register(app: typer.Typer) -> None:
             same_read = "plain" if loops[500.0, False]["sync_read"] != "Fast Sync Read" else sync_read
             try:
                 factory = bus_loop(leader_arm, 500.0, seconds, False, arms=arms, wake_latency_us=wake,
-                                   slice_us=slice_req, sync_read=same_read, return_delay=None)
+                                   slice_us=slice_req, sync_read=same_read, return_delay=None, fifo_priority=fifo)
             except (DriverError, RuntimeError) as err:  # EmulatorError, a busy process that did not start
                 raise fail(f"bench leader: {err}", code=1) from None
             for name, haptics in computes:
@@ -325,6 +341,9 @@ def register(app: typer.Typer) -> None:
     def record(
         seconds: float = typer.Option(60.0, min=5.0, max=3600, help="Seconds of recording (one episode)."),
         keep: bool = typer.Option(False, "--keep", help="Keep the recorded dataset (its folder is printed)."),
+        fifo_priority: int = typer.Option(
+            FIFO_DEFAULT, min=-1, max=98,
+            help="SCHED_FIFO priority of the arms loop, as realtime.cpu_fifo_priority; -1: the normal class."),
     ) -> None:
         """The recorder: four 240x320 RGB cameras and a depth camera at 30 Hz, two 500 Hz joint
         streams and two 100 Hz wrench streams, beside the arms loop.
@@ -338,13 +357,14 @@ def register(app: typer.Typer) -> None:
 
         from modpack.recording.bench import codec_table, record_load, rendered_frames, source_only, synthetic_frames
 
+        fifo = _fifo_option(fifo_priority, "bench record")
         root = Path(tempfile.mkdtemp(prefix="modpack-bench-record-"))
         try:
             with BenchProgress("bench record", [seconds + RECORD_START_S, seconds + RECORD_START_S, *CODECS_S]) as progress:
                 progress(f"the arms loop beside the load generator, no recorder, for {seconds - 2:g} s")
-                off = source_only(seconds, root / "off")
+                off = source_only(seconds, root / "off", fifo)
                 progress(f"recording the load for {seconds:g} s beside the arms loop")
-                r = record_load(seconds, root)
+                r = record_load(seconds, root, fifo_priority=fifo)
                 progress("comparing the image codecs on synthetic frames")
                 codecs = {"synthetic 240x320 frames, +-8 noise per channel": codec_table(synthetic_frames())}
                 progress("comparing the image codecs on MuJoCo renders of the cloth task")
@@ -388,7 +408,14 @@ def register(app: typer.Typer) -> None:
             console.print(f"arms loop (arx5_6dof x 2, 500 Hz, beside the load generator) period-error p99: "
                           f"{off['p99_ms']:.3f} ms without the recorder, {on['p99_ms']:.3f} ms with it = "
                           f"{on['p99_ms'] / off['p99_ms']:.2f}x ({off['ticks_per_s']:.0f} and "
-                          f"{on['ticks_per_s']:.0f} ticks/s)", highlight=False)
+                          f"{on['ticks_per_s']:.0f} ticks/s; {on['realtime']})", highlight=False)
+            console.print(f"its floor (the same pacer with no work, beside it at the same time): p99 "
+                          f"{off['floor_p99_ms']:.3f} ms without the recorder, {on['floor_p99_ms']:.3f} ms with it; "
+                          f"late wakes {off['floor_late_wakes']} and {on['floor_late_wakes']}", highlight=False)
+            console.print(f"arms loop late wakes (over a quarter period): {off['late_wakes']} without the recorder, "
+                          f"{on['late_wakes']} with it; of them after a tick whose servo reads were stretched (the "
+                          f"emulated servos share the CPU with the load): {off['late_after_stretch']} and "
+                          f"{on['late_after_stretch']}", highlight=False)
         for source, rows in codecs.items():
             codec = Table(title=f"image codecs ({source})", title_justify="left")
             for col in ("codec", "quality", "size/raw", "encode ms", "decode ms", "PSNR dB"):

@@ -41,6 +41,7 @@ class EmulatorOptions:
     faults: dict = field(default_factory=dict)  # arm -> {"drop_probability": p} applied at start
     fast_sync_read: bool = True  # the emulated firmware answers Fast Sync Read (False: firmware too old for it)
     slice_us: Optional[int] = None  # us, scheduler slice the emulator asks for, as the loop it answers does (realtime.cpu_slice_us)
+    fifo_priority: Optional[int] = None  # SCHED_FIFO priority the emulator's thread asks for, as the loop it answers does (realtime.cpu_fifo_priority): servos answer in their own time, not the PC's, so a busy PC should not make the emulated ones slow; None: the normal class
     wait_for_quiet_bus: bool = True  # False: the physics never waits for the bus (a reference: what the waiting costs)
     # the expert operator's hand (bus.follow): {"bus": child bus settings, "arms": {arm: {"stream": key,
     # "sign": [...], "offset": [...] (follower joint = sign * leader joint + offset), "gripper": [lower m,
@@ -110,6 +111,10 @@ def serve(options: EmulatorOptions, control_in, control_out) -> None:
         from modpack.runtime.realtime import request_slice
 
         request_slice(options.slice_us)  # a refusal only costs steadiness; the loop reports its own
+    if options.fifo_priority:
+        from modpack.runtime.realtime import Realtime
+
+        Realtime(None, None, options.fifo_priority).enter_fifo()  # likewise; threads it starts stay normal
     stop = {"flag": False}
 
     def on_signal(signum, frame):
