@@ -129,6 +129,10 @@ def check(words: list[str]) -> None:
         from modpack.cli.stages.deploy import CHECKPOINT
         from modpack.deploy.plan import plan_deploy
 
+        if ctx.params.get("replay"):  # recorded episodes in place of a checkpoint (none is recorded here)
+            assert not any(CHECKPOINT.match(o) for o in overrides), "--replay takes no checkpoint="
+            plan_deploy(compose(overrides), "", [("episode_000001", 1)])
+            return
         assert any(CHECKPOINT.match(o) for o in overrides), "deploy needs checkpoint="
         plan_deploy(compose([o for o in overrides if not CHECKPOINT.match(o)]), "checkpoint.pt")
         return

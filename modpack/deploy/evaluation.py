@@ -85,7 +85,9 @@ def plot(result: dict, path: Path) -> Path:
     ax.set_xticks(range(len(labels)), labels, fontsize=8)
     ax.set_ylim(0, 110)
     ax.set_ylabel("success (%)")
-    ax.set_title(f"{result['task']}: {Path(result['checkpoint']).parent.name or result['checkpoint']}", fontsize=9)
+    source = str(result["checkpoint"])  # a checkpoint's run folder, or what a replay played back
+    name = source if source.startswith("replay") else (Path(source).parent.name or source)
+    ax.set_title(f"{result['task']}: {name}", fontsize=9)
     fig.tight_layout()
     tmp = path.with_name(f".{path.name}.tmp.png")
     fig.savefig(tmp)

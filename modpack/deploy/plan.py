@@ -22,6 +22,7 @@ from modpack.runtime.plan import bridge_spec
 from modpack.runtime.supervisor import ProcessSpec
 
 PLAYER_TARGET = "modpack.deploy.player:ChunkPlayer"
+REPLAY_TARGET = "modpack.deploy.replay:ReplayProcess"
 
 #: what the policy was trained on: taken from the checkpoint, never from the user's overrides
 TRAINED = ("robot.name", "robot.action", "task.name", "task.cameras", "task.use_torque", "task.obs_rate_hz", "policy")
@@ -88,18 +89,24 @@ def rollouts_name(cfg) -> str:
     return str(cfg.deploy.rollouts or f"{cfg.task.name}_rollouts")
 
 
-def plan_deploy(cfg, checkpoint: str) -> list[ProcessSpec]:
+def plan_deploy(cfg, checkpoint: str, replay: Sequence[tuple[str, int]] = ()) -> list[ProcessSpec]:
     """Bridge (and its companions), the policy process, the chunk player, the recorder's
-    writers and main recorder. No device module runs: the policy is the operator."""
+    writers and main recorder. No device module runs: the policy is the operator.
+    `replay`: (episode folder, seed of its world) of each recorded episode to play back in
+    turn instead of a policy (`replay.ReplayProcess`), each from its own demo-split world."""
     specs: list[ProcessSpec] = []
     if not cfg.robot.bridge.remote:
         specs.append(bridge_spec())
         backend = registry.followers.get(cfg.robot.bridge.backend)
         specs += [ProcessSpec(name, target) for name, target in backend.companions(cfg)]
-    specs.append(ProcessSpec("policy", str(cfg.deploy.policy_process), {"checkpoint": checkpoint}))
+    if replay:
+        specs.append(ProcessSpec("policy", REPLAY_TARGET, {"replay": [str(path) for path, _ in replay]}))
+    else:
+        specs.append(ProcessSpec("policy", str(cfg.deploy.policy_process), {"checkpoint": checkpoint}))
     specs.append(ProcessSpec("player", PLAYER_TARGET))
     # the recorder last: its first rollout opens once the policy and the player are listening
     streams = recorded_streams(cfg) + [stream_spec(CHUNK_STREAM, ActionChunk), stream_spec(PLAYER_STREAM, PlayerState)]
     hold = float(cfg.deploy.settle_s) if cfg.deploy.stop_on_success else None
-    specs += recorder_specs(cfg, streams, dataset=rollouts_name(cfg), sim_split="rollout", success_hold=hold)
+    specs += recorder_specs(cfg, streams, dataset=rollouts_name(cfg), sim_split="demo" if replay else "rollout",
+                            success_hold=hold, sim_seeds=[int(seed) for _, seed in replay])
     return specs

@@ -67,24 +67,17 @@ class PolicyProcess(LoopProcess):
     def setup(self) -> None:
         import torch
 
-        from modpack.policy import checkpoint
-        from modpack.policy.distributed import resolve_device
+        from modpack.datasets.reader import DatasetError
         from modpack.policy.errors import PolicyError
         from modpack.robots.model import RobotModel
 
         torch.set_num_threads(int(self.cfg.deploy.torch_threads))
         self.spec = observation_spec(self.cfg)
         try:
-            ckpt = checkpoint.load(self.checkpoint_path)
-            checkpoint.check_matches(ckpt, str(self.cfg.robot.name), self.spec.layout())
-            self.device = resolve_device(str(self.cfg.device))
-            self.policy = self.build(ckpt).to(self.device)
             self.decoder = ActionDecoder(self.cfg, RobotModel(self.cfg.robot))
-        except (PolicyError, DeployError) as err:
-            raise FatalError(f"policy: {err}") from None
-        self.shape = self.policy.shape
-        self.image_size = int(self.shape.image_size)
-        self.depth_max = float(self.cfg.policy.depth_max)
+            self.load()
+        except (PolicyError, DeployError, DatasetError) as err:
+            raise FatalError(f"{self.kind}: {err}") from None
         self.dt = 1.0 / self.spec.rate_hz
         reach = (self.spec.n_obs_steps - 1) * self.dt
         if self.spec.torque:
@@ -113,6 +106,19 @@ class PolicyProcess(LoopProcess):
             self._buffer(keys.BASE_STATE, BaseState, ("pose",), keep)
         bus.subscribe(PLAYER_STREAM, PlayerState, self._on_player)
         self.chunk_pub = bus.publisher(CHUNK_STREAM, ActionChunk)
+
+    def load(self) -> None:
+        """The policy: the checkpoint's model on the run's device (PolicyError, DeployError for
+        one that cannot run here). A process that is not a network overrides this."""
+        from modpack.policy import checkpoint
+        from modpack.policy.distributed import resolve_device
+
+        ckpt = checkpoint.load(self.checkpoint_path)
+        checkpoint.check_matches(ckpt, str(self.cfg.robot.name), self.spec.layout())
+        self.device = resolve_device(str(self.cfg.device))
+        self.policy = self.build(ckpt).to(self.device)
+        self.image_size = int(self.policy.shape.image_size)
+        self.depth_max = float(self.cfg.policy.depth_max)
 
     def build(self, ckpt):
         """The policy a checkpoint holds (a test double overrides this), sampled in this run's
@@ -179,16 +185,23 @@ class PolicyProcess(LoopProcess):
         return stale_reason({s: buf.newest_arrival() for s, buf in self.buffers.items()}, now, self.max_age)
 
     # ------------------------------------------------------------------ observation and inference
+    def observed(self):
+        """(each buffer's snapshot, the anchors, what the spec observes at them, each group's
+        newest measured positions): what every observation is built from."""
+        snaps = {stream: buf.snapshot() for stream, buf in self.buffers.items()}
+        clocks = {stream: snap.clock() for stream, snap in snaps.items()}
+        anchors = live_anchors(clocks[self.anchor_stream], self.spec.rate_hz, self.spec.n_obs_steps)
+        seen = observe(self.spec, clocks, lambda stream, column: snaps[stream].column(column), anchors)
+        measured = {g: snaps[keys.state_stream(g)].column("position")[-1] for g in self.decoder.layout.groups}
+        return snaps, anchors, seen, measured
+
     def observation(self):
         """(the policy's input tensors, the anchor time, the base pose seen, measured positions)."""
         import torch
 
         from modpack.policy import images
 
-        snaps = {stream: buf.snapshot() for stream, buf in self.buffers.items()}
-        clocks = {stream: snap.clock() for stream, snap in snaps.items()}
-        anchors = live_anchors(clocks[self.anchor_stream], self.spec.rate_hz, self.spec.n_obs_steps)
-        seen = observe(self.spec, clocks, lambda stream, column: snaps[stream].column(column), anchors)
+        snaps, anchors, seen, measured = self.observed()
         steps = []
         for row in range(len(anchors)):
             frames = [images.preprocess(snaps[i.stream].item(seen.frames[i.name][row], i.column), i.kind,
@@ -197,7 +210,6 @@ class PolicyProcess(LoopProcess):
         obs = {"images": torch.stack(steps)[None].to(self.device),
                "proprio": torch.from_numpy(seen.proprio)[None].to(self.device),
                "torque": torch.from_numpy(seen.torque)[None].to(self.device)}
-        measured = {g: snaps[keys.state_stream(g)].column("position")[-1] for g in self.decoder.layout.groups}
         return obs, float(anchors[-1]), seen.base_pose[-1], measured
 
     def infer(self, obs: dict, p: PlayerState) -> np.ndarray:

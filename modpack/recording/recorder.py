@@ -177,7 +177,7 @@ class Recorder(LoopProcess):
             self._quit, self.done_reason = True, "disk space low"
             return
         self.episode = layout.next_episode_name(self.dataset)
-        if self.sim is not None and not self.sim.ready(layout.episode_number(self.episode)):
+        if self.sim is not None and not self.sim.ready(self._sim_seed()):
             self.message = f"resetting the simulated world for {self.episode}"
             self._start_when_ready = True  # tried again each tick until sim/state shows the new seed
             return
@@ -193,6 +193,14 @@ class Recorder(LoopProcess):
         self.state, self.outcome, self.stop_reason, self.message = "recording", None, "", ""
         self._next_send = 0.0
         self._send_event()
+
+    def _sim_seed(self) -> int:
+        """The seed of the episode about to open: the run's list in turn (a replay of recorded
+        episodes), else the episode's number."""
+        seeds = self.options.get("sim_seeds") or []
+        if len(self.done) < len(seeds):
+            return int(seeds[len(self.done)])
+        return layout.episode_number(self.episode)
 
     def _stop(self, now: float, outcome: Optional[str], reason: str) -> None:
         self.until = time.monotonic()

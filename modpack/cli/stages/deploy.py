@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import concurrent.futures
+import math
 import multiprocessing
 import re
 from pathlib import Path
@@ -70,12 +71,51 @@ def compose_for(overrides: list[str]):
     return cfg, header["path"], header
 
 
+def compose_replay(where: str, overrides: list[str]):
+    """(config, (episode folder, seed) of each episode to play back) for `--replay`."""
+    from modpack.datasets.samples import episode_samples, observation_spec
+    from modpack.deploy import replay_plan
+
+    if any(CHECKPOINT.match(o) for o in overrides):
+        raise fail("--replay plays recorded episodes back instead of a policy: drop checkpoint=")
+    try:
+        chosen = replay_plan.episodes_to_replay(where)
+        recorded = replay_plan.recorded_config(chosen[0])
+        cfg = load_config(overrides_for(recorded, overrides))
+        replay_plan.adopt_recorded(cfg, recorded, overrides)
+        if cfg.episodes:
+            chosen = chosen[: int(cfg.episodes)]
+        episode_samples(chosen[0], observation_spec(cfg))  # the layout the others share
+        from modpack.robots.model import RobotModel
+
+        RobotModel(cfg.robot)
+        CommandLayout(cfg.robot)
+    except (DeployError, DatasetError, RobotModelError) as err:
+        raise fail(str(err)) from None
+    if not sim_evaluation(cfg):
+        raise fail("--replay plays each episode back from its own seeded world: "
+                   "it needs the simulated robot (robot.bridge.backend=mujoco)")
+    cfg.episodes = len(chosen)
+    if cfg.duration is None:  # each rollout as long as the longest recording, and its ramp and settling
+        longest = max(float(ep.duration_s or cfg.task.max_episode_s) for ep in chosen)
+        cfg.duration = float(math.ceil(longest + 5.0))
+    if not cfg.deploy.rollouts:
+        cfg.deploy.rollouts = f"{cfg.task.name}_replays"
+    return cfg, replay_plan.seeds(chosen)
+
+
 def register(app: typer.Typer) -> None:
     @app.command(context_settings={"allow_extra_args": False})
     def deploy(
         overrides: Optional[List[str]] = typer.Argument(None, help=OVERRIDES_HELP + "; checkpoint=PATH is required"),
         recover: bool = typer.Option(False, "--recover", help="Recover rollouts a crash left uncommitted (keep what was flushed)."),
         discard: bool = typer.Option(False, "--discard", help="Delete rollouts a crash left uncommitted."),
+        replay: Optional[str] = typer.Option(
+            None, "--replay", metavar="DATASET|EPISODE",
+            help="No policy: play recorded episodes' actions back, each from its own seeded world, "
+                 "through the training data's representation and deploy's playback (the ceiling a "
+                 "policy that imitates them perfectly reaches). A dataset (folder or task name) "
+                 "replays its successes recorded in simulation; episodes=N the first N."),
     ) -> None:
         r"""Run a trained policy on the robot, recording every rollout; in simulation, evaluate it.
 
@@ -89,11 +129,16 @@ def register(app: typer.Typer) -> None:
         deploy.out (default: the checkpoint's folder/eval).
         Example: modpack deploy checkpoint=runs/cloth/latest.pt robot.bridge.backend=mujoco episodes=25
         """
-        cfg, path, header = compose_for(list(overrides or []))
+        plays: list = []
+        if replay:
+            cfg, plays = compose_replay(replay, list(overrides or []))
+            path, header = f"replay of {Path(plays[0][0]).parent}", {}
+        else:
+            cfg, path, header = compose_for(list(overrides or []))
         try:
             registry.followers.get(cfg.robot.bridge.backend)
             evaluating = sim_evaluation(cfg)
-            specs = plan_deploy(cfg, path)
+            specs = plan_deploy(cfg, path, plays)
         except (UnknownName, RobotModelError, DeployError) as err:
             raise fail(str(err)) from None
         simulated = not cfg.robot.bridge.remote and bool(getattr(registry.followers.get(cfg.robot.bridge.backend), "simulated", False))
@@ -105,16 +150,20 @@ def register(app: typer.Typer) -> None:
                           "no success is measured (robot.bridge.backend=mujoco evaluates them)[/]")
         rollouts = layout.dataset_dir(cfg.record.root, rollouts_name(cfg))
         prepare_dataset(rollouts, cfg, recover, discard)
-        out = Path(cfg.deploy.out).expanduser() if cfg.deploy.out else Path(path).parent / "eval"
-        console.print(f"[bold]modpack deploy[/] {path} (step {header.get('step')}) robot={cfg.robot.name} "
-                      f"task={cfg.task.name} -> {rollouts}")
+        if cfg.deploy.out:
+            out = Path(cfg.deploy.out).expanduser()
+        else:
+            out = rollouts.with_name(f"{rollouts.name}_eval") if plays else Path(path).parent / "eval"
+        what = path if plays else f"{path} (step {header.get('step')})"
+        console.print(f"[bold]modpack deploy[/] {what} robot={cfg.robot.name} task={cfg.task.name} -> {rollouts}")
         console.print(f"processes: {', '.join(s.name for s in specs)}")
         report, link = run_with_recorder(cfg, specs)
         console.print(dashboard.summary(report))
         done = (link.report or {}).get("done", [])
         console.print(episodes_table(done) if done else "no rollout was recorded")
         if done:
-            order = [s.as_dict() for s in registry.tasks.get(cfg.task.name).rollout_split] if evaluating else []
+            task = registry.tasks.get(cfg.task.name)
+            order = [s.as_dict() for s in (task.demo_split if plays else task.rollout_split)] if evaluating else []
             result = evaluation.evaluate(rollouts, [d["episode"] for d in done], str(cfg.task.name), path, order)
             json_path, plot_path = evaluation.write(result, out)
             console.print(scenario_table(result))

@@ -1,0 +1,131 @@
+"""`modpack deploy --replay`: recorded episodes played back through deploy instead of a policy.
+
+The anchor a replay plays at each request, which episodes a dataset offers for replay, the
+one-line refusals, and, with real processes in the MuJoCo world, a recorded episode's arm
+commands coming back out of the bridge's command stream on the recording's own clock, from
+the recording's own seeded world."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from modpack.bus import keys
+from modpack.config import compose
+from modpack.datasets.reader import Dataset, DatasetError
+from modpack.datasets.samples import episode_samples, observation_spec
+from modpack.datasets.synthetic_episodes import write_episode
+from modpack.deploy import replay_plan
+from modpack.deploy.replay import replay_row
+from modpack.recording import layout
+
+MODPACK = [sys.executable, "-m", "modpack.cli.main"]
+REPO = Path(__file__).resolve().parents[1]
+# the synthetic recording's frames are 64 x 48; the replay renders at the recording's size
+SMALL_CAMERAS = [f"robot.cameras.{c}.{k}={v}" for c in ("head", "left_wrist", "right_wrist")
+                 for k, v in (("width", 64), ("height", 48), ("rate_hz", 15))]
+
+
+@given(st.lists(st.floats(0.02, 0.2), min_size=1, max_size=60), st.floats(-1.0, 20.0))
+def test_the_replayed_anchor_is_the_nearest_as_far_into_the_recording(steps, elapsed):
+    anchors = 100.0 + np.concatenate([[0.0], np.cumsum(steps)])
+    row = replay_row(elapsed, anchors)
+    assert 0 <= row < len(anchors)
+    offsets = anchors - anchors[0]
+    assert abs(offsets[row] - elapsed) <= np.min(np.abs(offsets - elapsed)) + 1e-12
+
+
+def _episode(dataset: Path, cfg, seconds: float, seed: int, sim: dict | None, outcome: str = "success") -> Path:
+    ep = write_episode(dataset, cfg, seconds, seed, outcome=outcome)
+    attrs = {"duration_s": seconds}
+    if sim is not None:
+        attrs["sim"] = sim
+    layout.update_episode_attrs(ep, attrs)
+    return ep
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    cfg = compose(["robot=arx5", "task=cloth", "robot.bridge.backend=mujoco", *SMALL_CAMERAS])
+    path = tmp_path_factory.mktemp("replay") / "cloth"
+    layout.open_dataset(path, "cloth")
+    _episode(path, cfg, 7.0, 0, {"seed": 7, "split": "demo", "success": True})            # 1: replayable
+    _episode(path, cfg, 1.0, 1, None)                                                      # 2: not simulated
+    _episode(path, cfg, 1.0, 2, {"seed": 3, "split": "demo", "success": False}, "failure")  # 3: a failure
+    _episode(path, cfg, 1.0, 3, {"seed": 4, "split": "rollout", "success": True})          # 4: a policy's rollout
+    return path
+
+
+def test_a_dataset_offers_its_simulated_successes_and_an_episode_folder_any_simulated_one(dataset):
+    assert [e.name for e in replay_plan.episodes_to_replay(str(dataset))] == ["episode_000001"]
+    assert [e.name for e in replay_plan.episodes_to_replay(str(dataset / "episode_000003"))] == ["episode_000003"]
+    for name in ("episode_000002", "episode_000004"):
+        with pytest.raises(DatasetError, match="seeded simulated world"):
+            replay_plan.episodes_to_replay(str(dataset / name))
+    with pytest.raises(DatasetError, match="no dataset"):
+        replay_plan.episodes_to_replay(str(dataset / "missing"))
+    assert replay_plan.seeds(replay_plan.episodes_to_replay(str(dataset))) == [(str(dataset / "episode_000001"), 7)]
+
+
+def _deploy(args, port, timeout=300):
+    cmd = [*MODPACK, "deploy", "dashboard=false", f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=120", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=REPO)
+
+
+def _one_line_exit_2(proc) -> str:
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+def test_a_replay_outside_the_simulated_world_or_with_a_checkpoint_is_one_line(dataset, port):
+    assert "robot.bridge.backend=mujoco" in _one_line_exit_2(
+        _deploy(["--replay", str(dataset), "robot.bridge.backend=sim_kinematic"], port))
+    assert "drop checkpoint=" in _one_line_exit_2(_deploy(["--replay", str(dataset), "checkpoint=x.pt"], port))
+    assert "seeded simulated world" in _one_line_exit_2(_deploy(["--replay", str(dataset / "episode_000002")], port))
+    assert "robot=arx5" in _one_line_exit_2(_deploy(["--replay", str(dataset), "robot=rby1m"], port))
+
+
+@pytest.mark.slow
+def test_a_replayed_episode_commands_what_was_recorded_from_its_own_world(dataset, tmp_path, port):
+    source = Dataset(dataset).episode("episode_000001")
+    proc = _deploy(["--replay", str(source.path), f"record.root={tmp_path}", f"deploy.out={tmp_path / 'eval'}",
+                    "deploy.ramp_speed=3", "deploy.min_ramp_s=0.5",
+                    # a loaded host's renderer drew 6 of its 15 frames a second, with 1 s gaps: the
+                    # simulated robot may wait for them (the test is of the commands, not the camera)
+                    "deploy.max_observation_age=10"], port)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
+    replays = Dataset(tmp_path / "cloth_replays").episodes(committed_only=True)
+    assert len(replays) == 1, proc.stdout[-3000:]
+    ep = replays[0]
+    assert ep.attrs["sim"]["seed"] == 7 and ep.attrs["sim"]["split"] == "demo"  # the recording's world
+
+    cfg = compose(["robot=arx5", "task=cloth", "robot.bridge.backend=mujoco", *SMALL_CAMERAS])
+    recorded = episode_samples(source, observation_spec(cfg))
+    want = source.read(keys.command_stream("left_arm"), ["t", "position"])
+    chunks = ep.read("deploy/chunk", ["t_obs", "request", "recv"])
+    states = ep.read("deploy/player", ["phase", "request"])
+    asked = int(states["request"][list(states["phase"]).index("playing")])  # the first request made playing
+    first_obs = float(chunks["t_obs"][list(chunks["request"]).index(asked)])  # where the recording's clock starts
+    sent = ep.read(keys.command_stream("left_arm"), ["t", "recv", "position"])
+    # the commands a fresh chunk gave: a chunk plays from its observation's time on, and where
+    # the renderer of a loaded host stalls, chunks come from an old frame and the robot holds
+    # (as it would under a policy); those moments say nothing of the replay's clock
+    playing = np.searchsorted(chunks["recv"], sent["recv"], side="right") - 1
+    fresh = (playing >= 0) & (sent["t"] - chunks["t_obs"][np.clip(playing, 0, None)] < 0.6)
+    later = fresh & (sent["t"] > first_obs + 1.0) & (sent["t"] < first_obs + 6.5)
+    assert later.sum() > 60, later.sum()
+    into = recorded.anchors[0] + (sent["t"][later] - first_obs)
+    expected = np.stack([np.interp(into, want["t"], want["position"][:, j]) for j in range(want["position"].shape[1])], axis=1)
+    error = np.abs(sent["position"][later] - expected)
+    swing = np.ptp(expected, axis=0).max()
+    assert swing > 0.3  # the recording moved: a held pose would not pass
+    assert np.median(error) < 0.03 and np.percentile(error, 90) < 0.1, (np.median(error), np.percentile(error, 90))
