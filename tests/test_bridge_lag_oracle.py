@@ -80,9 +80,10 @@ class LagHarness:
         self.bus = Bus(BusSettings(robot="lag-oracle", listen=[f"tcp/127.0.0.1:{free_port()}"]), "bridge-lag-test")
         self.bridge = Bridge(self.cfg, self.bus, "bridge")
         self.bridge.follower = LaggingFollower(self.cfg.robot, self.bridge.model, None)
+        self.now = 1000.0
+        self.bridge.clock = lambda: self.now  # set-up reads on the test's clock, as step() does
         self.bridge.setup()
         self.follower: LaggingFollower = self.bridge.follower
-        self.now = 1000.0
         self.seq = 0
         self.worst: dict[str, np.ndarray] = {}  # per stream: largest |setpoint - measured| / (vmax max_lead) seen
 

@@ -24,13 +24,17 @@ DT = 1.0 / 500.0
 class Harness:
     """A Bridge with a simulated follower, stepped with a synthetic clock."""
 
-    def __init__(self, robot: str, backend: str):
+    def __init__(self, robot: str, backend: str, start: float = 1000.0):
         self.cfg = compose([f"robot={robot}", "bus.command_timeout=0.1", f"robot.bridge.backend={backend}",
                             "~task"])  # no task: an empty world, no counter in the arms' way
         self.bus = Bus(BusSettings(robot="safety", listen=[f"tcp/127.0.0.1:{free_port()}"]), "bridge-test")
         self.bridge = Bridge(self.cfg, self.bus, "bridge")
+        # The bridge reads (at set-up) on this clock too: on the wall clock, MuJoCo's time was
+        # locked to the machine's uptime, and when that was under 1000 s (a fresh machine) the
+        # first tick caught up 10 physics steps at once.
+        self.now = start
+        self.bridge.clock = lambda: self.now
         self.bridge.setup()
-        self.now = 1000.0
 
     def tick(self, n: int = 1):
         for _ in range(n):
@@ -84,6 +88,22 @@ def _reset(h: Harness):
     """Back to home with fresh gates and no command (setup() builds both anew)."""
     h.bridge.teardown()
     h.bridge.setup()
+
+
+@pytest.mark.parametrize("offset", [3600.0, -3600.0], ids=["clock-ahead-of-the-wall", "clock-behind-the-wall"])
+def test_the_bridge_sets_up_on_its_loops_clock(offset):
+    """MuJoCo locks simulated time to the first read's clock: a set-up read on the wall clock
+    while the loop ticks on another (a harness's, or the wall clock after a long set-up) made
+    the first tick catch up MAX_CATCH_UP physics steps, and the setpoints step by that."""
+    h = Harness("arx5", "mujoco", start=time.monotonic() + offset)
+    try:
+        timestep = h.bridge.follower.m.opt.timestep
+        for _ in range(3):
+            before = h.bridge.follower.d.time
+            h.tick()
+            assert h.bridge.follower.d.time - before == pytest.approx(timestep)
+    finally:
+        h.close()
 
 
 bad_value = st.sampled_from([np.nan, np.inf, -np.inf])

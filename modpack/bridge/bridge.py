@@ -34,6 +34,11 @@ class Bridge(LoopProcess):
         self.dt = 1.0 / self.rate_hz  # s, the nominal tick
         self.max_lead = float(robot.bridge.max_lead)
         self._last_step: float | None = None
+        # The loop's clock (the pacer's, time.monotonic): the set-up read and a command's arrival
+        # are on the same clock as step()'s `now`. A follower that locks its time to the first
+        # read (MuJoCo) would otherwise see a tick hours away and catch up at once. A test that
+        # steps the bridge on its own clock sets this to that clock.
+        self.clock = time.monotonic
         self.state_period = 1.0 / float(robot.bridge.state_rate_hz)
         self.timeout = float(cfg.bus.command_timeout)
         self.model = RobotModel(robot)
@@ -70,7 +75,7 @@ class Bridge(LoopProcess):
 
     def _start_from_measured(self) -> None:
         """Setpoints at the measured state: nothing moves until a command says so."""
-        state = self.follower.read(time.monotonic())
+        state = self.follower.read(self.clock())
         self.setpoints = {name: s.position.copy() for name, s in state.groups.items()}
         self.gripper_setpoints = {name: float(s.gripper[0]) for name, s in state.groups.items() if s.gripper.size}
         self.base_setpoint = None if state.base_pose is None else state.base_pose.copy()
@@ -84,13 +89,13 @@ class Bridge(LoopProcess):
 
     def _joint_callback(self, gate: JointCommandGate):
         def on_command(msg: JointCommand) -> None:
-            gate.offer(msg, time.monotonic())
+            gate.offer(msg, self.clock())
 
         return on_command
 
     def _on_base_command(self, msg: BaseCommand) -> None:
         pose = self.latest_state.base_pose
-        self.base_gate.offer(msg, pose, time.monotonic())
+        self.base_gate.offer(msg, pose, self.clock())
 
     def step(self, now: float) -> None:
         while self._requests:
