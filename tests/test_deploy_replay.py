@@ -22,7 +22,8 @@ from modpack.datasets.reader import Dataset, DatasetError
 from modpack.datasets.samples import episode_samples, observation_spec
 from modpack.datasets.synthetic_episodes import write_episode
 from modpack.deploy import replay_plan
-from modpack.deploy.replay import replay_row
+from modpack.datasets import interpolate
+from modpack.deploy.replay import rebase, replay_row
 from modpack.recording import layout
 
 MODPACK = [sys.executable, "-m", "modpack.cli.main"]
@@ -40,6 +41,24 @@ def test_the_replayed_anchor_is_the_nearest_as_far_into_the_recording(steps, ela
     offsets = anchors - anchors[0]
     assert abs(offsets[row] - elapsed) <= np.min(np.abs(offsets - elapsed)) + 1e-12
 
+
+
+POSE = st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-3.1, 3.1))
+
+
+@given(st.lists(POSE, min_size=1, max_size=8), POSE, POSE)
+def test_a_rebased_chunk_decodes_from_the_observed_pose_to_the_recorded_target(relative, recorded, observed):
+    """deploy.replay_base=recorded: whatever pose the robot observes, the decoded base target is
+    the one recorded; the other action dimensions are untouched."""
+    rows = np.array(relative, float)
+    chunk = np.concatenate([np.full((len(rows), 2), 0.7), rows, np.full((len(rows), 1), -0.2)], axis=1)
+    out = rebase(chunk, slice(2, 5), np.array(recorded), np.array(observed))
+    want = interpolate.absolute_se2(rows, np.array(recorded))
+    got = interpolate.absolute_se2(out[:, 2:5], np.array(observed))
+    assert np.allclose(got[:, :2], want[:, :2], atol=1e-9)
+    assert np.allclose(interpolate.wrap(got[:, 2] - want[:, 2]), 0.0, atol=1e-9)
+    assert np.array_equal(out[:, [0, 1, 5]], chunk[:, [0, 1, 5]])
+    assert rebase(chunk, None, np.array(recorded), np.array(observed)) is chunk
 
 def _episode(dataset: Path, cfg, seconds: float, seed: int, sim: dict | None, outcome: str = "success") -> Path:
     ep = write_episode(dataset, cfg, seconds, seed, outcome=outcome)
@@ -92,6 +111,7 @@ def test_a_replay_outside_the_simulated_world_or_with_a_checkpoint_is_one_line(d
     assert "drop checkpoint=" in _one_line_exit_2(_deploy(["--replay", str(dataset), "checkpoint=x.pt"], port))
     assert "seeded simulated world" in _one_line_exit_2(_deploy(["--replay", str(dataset / "episode_000002")], port))
     assert "robot=arx5" in _one_line_exit_2(_deploy(["--replay", str(dataset), "robot=rby1m"], port))
+    assert "observed, recorded" in _one_line_exit_2(_deploy(["--replay", str(dataset), "deploy.replay_base=odom"], port))
 
 
 @pytest.mark.slow

@@ -240,6 +240,7 @@ class DeployConfig:
     rollouts: Optional[str] = None  # dataset name the rollouts are recorded into, under record.root; null: <task>_rollouts
     out: Optional[str] = None  # folder of the evaluation (evaluation.json, success.png); null: <the checkpoint's folder>/eval
     seed: int = 0  # seed of the DDIM noise of each chunk (with the episode and chunk number); [0, 4294967295]
+    replay_base: str = "observed"  # --replay only: the base target from the recorded relative action and the pose observed now (observed: as a policy acts) or the recorded odometry-frame target itself (recorded: no re-anchoring, the robot's own base tracking error does not add up); observed|recorded
     policy_process: str = "modpack.deploy.policy_process:PolicyProcess"  # "package.module:Class" of the process that turns observations into chunks (a PolicyProcess subclass: another model, or a test double)
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from modpack.datasets import interpolate
 from modpack.datasets.reader import DatasetError, Episode
 from modpack.datasets.samples import episode_samples
 from modpack.deploy.messages import PlayerState
@@ -35,6 +36,18 @@ def replay_row(elapsed: float, anchors: np.ndarray) -> int:
     if i > 0 and elapsed - offsets[i - 1] <= offsets[i] - elapsed:
         return i - 1
     return i
+
+
+def rebase(chunk: np.ndarray, base: slice | None, recorded_pose, observed_pose) -> np.ndarray:
+    """The chunk with its base segment (relative to the recorded base pose) made relative to the
+    observed pose instead, so decoding it from the observed pose gives the recorded target
+    itself (deploy.replay_base=recorded): the odometry-frame command, not re-anchored."""
+    if base is None:
+        return chunk
+    out = np.array(chunk, np.float64)
+    absolute = interpolate.absolute_se2(out[:, base], recorded_pose)
+    out[:, base] = interpolate.relative_se2(absolute, observed_pose)
+    return out
 
 
 class ReplayProcess(PolicyProcess):
@@ -55,12 +68,13 @@ class ReplayProcess(PolicyProcess):
         self.order: list[str] = []  # the run's rollouts, in the order they opened
         self.samples = None  # the current rollout's episode
         self.first_obs: float | None = None  # the anchor time of the rollout's first request once playing
+        self.recorded_base = str(self.cfg.deploy.replay_base) == "recorded"
 
     def observation(self):
         """The replay observes only the clock, the base pose and the measured positions."""
         _, anchors, seen, measured = self.observed()
         t_obs = float(anchors[-1])
-        return {"t_obs": t_obs}, t_obs, seen.base_pose[-1], measured
+        return {"t_obs": t_obs, "base_pose": seen.base_pose[-1]}, t_obs, seen.base_pose[-1], measured
 
     def infer(self, obs: dict, p: PlayerState) -> np.ndarray:
         if p.episode not in self.order:
@@ -70,11 +84,15 @@ class ReplayProcess(PolicyProcess):
         if self.first_obs is None and p.phase == "playing":
             self.first_obs = obs["t_obs"]
         if self.first_obs is None:  # the safe start: to the recording's first pose, and hold it
-            first = self.samples.sample(0, self.spec.n_obs_steps, 1)["action"]
-            return np.repeat(np.asarray(first, np.float64), self.spec.horizon, axis=0)
-        row = replay_row(obs["t_obs"] - self.first_obs, self.samples.anchors)
-        chunk = self.samples.sample(row, self.spec.n_obs_steps, self.spec.horizon)["action"]
-        return np.asarray(chunk, np.float64)
+            row, horizon = 0, 1
+        else:
+            row, horizon = replay_row(obs["t_obs"] - self.first_obs, self.samples.anchors), self.spec.horizon
+        chunk = np.asarray(self.samples.sample(row, self.spec.n_obs_steps, horizon)["action"], np.float64)
+        if self.recorded_base:
+            chunk = rebase(chunk, self.samples.base_slice, self.samples.base_pose[row], obs["base_pose"])
+        if len(chunk) < self.spec.horizon:
+            chunk = np.repeat(chunk, self.spec.horizon, axis=0)
+        return chunk
 
     def status(self) -> str:
         what = f"replaying {self.samples.name} ({len(self.samples)} anchors); " if self.samples is not None else ""
