@@ -4,6 +4,9 @@ bus tests, a wait on a condition, and a probe that samples the streams of a runn
 
 from __future__ import annotations
 
+import itertools
+import os
+import socket
 import subprocess
 import sys
 import time
@@ -51,7 +54,43 @@ def hermetic_home(tmp_path_factory, monkeypatch):
     return home
 
 
+PORTS_PER_WORKER = 2000  # loopback ports each pytest-xdist worker hands out, below the kernel's ephemeral range
+_ports = None  # this worker's cycle of candidate ports (False: no room below the ephemeral range)
+
+
+def _worker_ports():
+    """This worker's own slice of the ports below the ephemeral range (ip_local_port_range):
+    the OS hands those out to nobody, so another worker's outgoing connection or port-0 bind
+    cannot take one between the pick and the bind (a fresh-clone run lost a supervisor test
+    to 'tcp/127.0.0.1:34849 is taken'). gw0 gets 10000-11999, gw1 12000-13999, and so on."""
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            ephemeral = int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return False
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    start = 10000 + index * PORTS_PER_WORKER
+    if start + PORTS_PER_WORKER > ephemeral:
+        return False
+    return itertools.cycle(range(start, start + PORTS_PER_WORKER))
+
+
 def free_port() -> int:
+    """A loopback TCP port nothing is bound to, from this worker's own slice (the OS's pick
+    where the slice does not fit below the ephemeral range)."""
+    global _ports
+    if _ports is None:
+        _ports = _worker_ports()
+    if _ports is not False:
+        for _ in range(PORTS_PER_WORKER):
+            port = next(_ports)
+            with socket.socket() as s:
+                try:
+                    s.bind(("127.0.0.1", port))
+                except OSError:
+                    continue
+            return port
     return free_tcp_port()
 
 

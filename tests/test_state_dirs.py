@@ -27,8 +27,7 @@ from modpack.modules.arms.module import ArmsModule
 from modpack.modules.base.calibration import load_calibration, load_geometry, save_calibration
 from modpack.modules.base.frames import PhoneGeometry, phone_pose, upright
 from modpack.modules.base.module import BaseModule
-from modpack.runtime.ports import free_tcp_port
-from tests.conftest import wait_for
+from tests.conftest import free_port, wait_for
 
 HARDWARE_ARMS = ["robot=arx5", "modules=[arms]", "leader_arm.ports.left_arm=/dev/ttyUSB0",
                  "leader_arm.ports.right_arm=/dev/ttyUSB1"]  # operator=hardware: leader_arm.backend=auto is the real servos
@@ -201,7 +200,7 @@ def test_calibrate_webxr_scripted_leaves_the_real_calibration_alone():
     write_webxr_calibration(real, [0.31, 0.05, 0.0], noise=0.001)
     before = real.read_bytes()
     result = CliRunner().invoke(app, [
-        "calibrate", "webxr", "operator=scripted", "modules.base.host=127.0.0.1", f"modules.base.port={free_tcp_port()}",
+        "calibrate", "webxr", "operator=scripted", "modules.base.host=127.0.0.1", f"modules.base.port={free_port()}",
         "modules.base.scripted.calibration_turn=200", "modules.base.scripted.stand=0.2", "--timeout", "60"])
     assert result.exit_code == 0, result.output
     emulated = config_home() / "emulated" / "calibration" / "webxr_calibration.yaml"
@@ -227,7 +226,7 @@ def test_scripted_teleop_pairs_in_the_emulated_place():
     real_pairing.parent.mkdir(parents=True)
     real_pairing.write_text('{"session": "the real phone"}')
     cfg = cfg_of(["robot=arx5", "modules=[base]", "operator=scripted", "dashboard=false",
-                   "modules.base.host=127.0.0.1", f"modules.base.port={free_tcp_port()}"])
+                   "modules.base.host=127.0.0.1", f"modules.base.port={free_port()}"])
     module = BaseModule(cfg, mock.MagicMock(), "base")
     emulated = config_home() / "emulated" / "webxr"
     try:
