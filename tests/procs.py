@@ -117,6 +117,13 @@ class RealtimeProbe(LoopProcess):
         return f"in force {self.seen}"
 
 
+class SimulatedRealtimeProbe(RealtimeProbe):
+    """The probe as a loop of a simulation or an emulator would be: its stall is no fault."""
+
+    def stall_is_fault(self) -> bool:
+        return False
+
+
 class ControlTicker(Ticker):
     """A Ticker that is a control loop (its stalls past bus.command_timeout are faults)."""
 

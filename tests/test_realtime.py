@@ -148,6 +148,21 @@ def test_fifo_is_held_from_enter_fifo_until_close_and_nothing_started_inherits_i
     assert child == os.SCHED_OTHER  # SCHED_RESET_ON_FORK
 
 
+@pytest.mark.slow
+@fifo
+def test_only_a_loop_of_real_devices_takes_sched_fifo(port):
+    """A control loop of a simulation or an emulator waits on processes of this machine: at
+    SCHED_FIFO it would starve them (a recorder's writer held 22 s beside two MuJoCo stacks)."""
+    cfg = compose([f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=20", "realtime.cpu_fifo_priority=20",
+                   "realtime.cpu_wake_latency_us=null", "realtime.cpu_slice_us=null"])
+    report = Supervisor(cfg, [ProcessSpec("real", "tests.procs:RealtimeProbe"),
+                              ProcessSpec("simulated", "tests.procs:SimulatedRealtimeProbe")]).run(duration=1.5)
+    assert report.ok, report.failures
+    seen = {name: report.stats[name].status.split("in force ")[-1].split()[2:4] for name in ("real", "simulated")}
+    assert seen["real"] == ["FIFO", "20"], seen
+    assert seen["simulated"][0] == "OTHER", seen
+
+
 @fifo
 def test_a_loop_that_keeps_overrunning_gives_fifo_back_and_says_so():
     def run():

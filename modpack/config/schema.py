@@ -317,7 +317,7 @@ class BusConfig:
 class RealtimeConfig:
     cpu_wake_latency_us: Optional[int] = 0  # us, while a control loop (arms, bridge) runs, no CPU enters an idle state slower than this to leave (PM QoS, /dev/cpu_dma_latency; needs root or a udev rule, else the loop runs without it); 0 keeps idle CPUs polling (steadiest, more power); null asks nothing; [0, 100000]
     cpu_slice_us: Optional[int] = 100  # us, scheduler time slice a control loop's thread (and the leader emulator) asks for (sched_setattr, Linux 6.12+ EEVDF, no privilege needed): a short slice lets a waking loop preempt a busy process at once; null keeps the kernel's; [100, 100000]
-    cpu_fifo_priority: Optional[int] = 50  # SCHED_FIFO priority of a control loop's thread once its setup is done (needs root, CAP_SYS_NICE or an rtprio limit, else the loop runs in the normal class and the dashboard says so): it then runs as soon as it wakes, ahead of every normal process (a recorder's writers, a renderer); a loop that overruns 50 ticks in a row gives it back; null stays in the normal class; [1, 98]
+    cpu_fifo_priority: Optional[int] = 50  # SCHED_FIFO priority of the thread of a control loop of real devices (a robot's bridge, the arms on real servos; one of a simulation or an emulator stays in the normal class, beside the processes it waits on) once its setup is done (needs root, CAP_SYS_NICE or an rtprio limit, else the loop runs in the normal class and the dashboard says so): it then runs as soon as it wakes, ahead of every normal process (a recorder's writers, a renderer); a loop that overruns 50 ticks in a row gives it back; null stays in the normal class; [1, 98]
 
 
 # --------------------------------------------------------------------------- top level

@@ -257,8 +257,12 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
             if flag.stop:  # told to stop while it was changing class
                 _unyield_cpu()
         _check_no_torch(loop)
-        if requests is not None:
-            requests.enter_fifo()  # after setup: the loop itself, not its set-up, runs ahead of everything
+        if requests is not None and loop.stall_is_fault():
+            # after setup: the loop itself, not its set-up, runs ahead of everything. Only a loop
+            # of real devices: one that drives a simulation or an emulator waits on processes of
+            # this machine, and ahead of them it takes what they need (two MuJoCo stacks on two
+            # cores held a recorder's writer 22 s and the episode stayed uncommitted)
+            requests.enter_fifo()
         pacer = RatePacer(loop.rate_hz)
         try:
             ready_conn.send_bytes(READY)

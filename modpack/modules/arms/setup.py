@@ -188,8 +188,9 @@ def emulator_options(cfg, motors: LeaderMotors, arms: list[str], mappings: dict[
         hand_amplitude=float(s.arm_amplitude) if scripted else 0.0, hand_period=float(s.arm_period) if scripted else 4.0,
         hand_waits=scripted,  # the scripted operator moves once the arms track (module.py starts it)
         hand_stiffness=float(a.sim_hand_stiffness), seed=int(s.seed) if scripted else 0, mounting=mounting,
-        friction_scale=float(a.sim_friction_scale), slice_us=_slice_us(cfg),
-        fifo_priority=_fifo_priority(cfg), follow=follow)
+        # the normal scheduling class, as the loop it answers: a loop of emulated servos does
+        # not take SCHED_FIFO (LoopProcess.stall_is_fault); the servo benches ask for both
+        friction_scale=float(a.sim_friction_scale), slice_us=_slice_us(cfg), follow=follow)
 
 
 def _trigger_travel(acfg, m: ArmMapping) -> float:
@@ -197,13 +198,6 @@ def _trigger_travel(acfg, m: ArmMapping) -> float:
     if m.gripper_open is not None and m.gripper_closed is not None:
         return float(m.gripper_closed - m.gripper_open)
     return float(acfg.gripper_travel)
-
-
-def _fifo_priority(cfg):
-    """Servos answer in their own time, whatever else the PC runs: the emulated ones run at the
-    loop's own SCHED_FIFO priority."""
-    realtime = cfg.get("realtime")
-    return realtime.get("cpu_fifo_priority") if realtime is not None else None
 
 
 def _slice_us(cfg):
