@@ -40,7 +40,8 @@ def served(tmp_path, port):
 
 def _ws(server, ctx, **query):
     q = "&".join(f"{k}={v}" for k, v in query.items())
-    return connect(f"wss://127.0.0.1:{server.port}/ws?{q}", ssl=ctx, open_timeout=5)
+    # a loaded host can hold the server thread's TLS handshake for seconds (a fresh-clone run timed out at 5)
+    return connect(f"wss://127.0.0.1:{server.port}/ws?{q}", ssl=ctx, open_timeout=30)
 
 
 def _wait(predicate, timeout=5.0):
