@@ -22,6 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from modpack.bus import Bus, BusSettings
 from modpack.bus.keys import STATS_PREFIX
 from modpack.bus.messages import ProcessStats
+from modpack.runtime.idle_rescue import IdleRescue
 from modpack.runtime.pacing import RatePacer
 from modpack.runtime.realtime import Realtime
 from modpack.bus.reports import to_json
@@ -60,7 +61,8 @@ class LoopProcess:
     background: ClassVar[bool] = False
     #: The scheduling class of background work: "batch" (a fair share of the CPU, never
     #: preempting on wake-up) or "idle" (only CPU time nothing else wants: for work that may
-    #: fall behind, such as drawing simulated cameras, which would otherwise delay the bridge).
+    #: fall behind, such as drawing simulated cameras, which would otherwise delay the bridge;
+    #: a watcher moves a starved one to "batch", runtime/idle_rescue.py).
     background_policy: ClassVar[str] = "batch"
 
     def __init__(self, cfg: DictConfig, bus: Bus, name: str, options: dict | None = None):
@@ -129,6 +131,7 @@ class _NotStarted(Exception):
 
 
 _stopping = False  # this worker was told to stop: no more moves to a background class
+_idle_rescue: IdleRescue | None = None  # the watcher of the loop's thread, once it entered SCHED_IDLE
 
 
 class _StopFlag:
@@ -157,10 +160,18 @@ def _yield_cpu(policy: str = "batch") -> None:
 def set_background_policy(policy: str) -> None:
     """Move the calling thread of a background process to SCHED_BATCH or ("idle") SCHED_IDLE,
     its niceness unchanged: e.g. a renderer that SCHED_IDLE starves on a host with no idle time
-    (see renderer.py). Once the worker is stopping it stays in the normal class: a move back to
+    (see renderer.py). The loop's thread enters SCHED_IDLE only with a watcher beside it that
+    moves it to SCHED_BATCH when it stops beating (runtime/idle_rescue.py): starved, it could
+    not notice it. Once the worker is stopping it stays in the normal class: a move back to
     SCHED_IDLE after the stop signal's handler ran would starve the teardown on a busy host."""
+    global _idle_rescue
     if _stopping:
         return
+    if policy == "idle" and _idle_rescue is None and threading.current_thread() is threading.main_thread():
+        try:
+            _idle_rescue = IdleRescue()
+        except OSError:  # no watcher, no SCHED_IDLE
+            policy = "batch"
     try:
         os.sched_setscheduler(0, os.SCHED_IDLE if policy == "idle" else os.SCHED_BATCH, os.sched_param(0))
     except (OSError, AttributeError):
@@ -272,6 +283,8 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
         while not flag.stop:
             overruns = pacer.overruns
             now = pacer.wait()
+            if _idle_rescue is not None:
+                _idle_rescue.beat()
             if requests is not None:
                 requests.tick(pacer.overruns > overruns)
             loop.step(now)
@@ -299,6 +312,8 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
                 code = 1
         if requests is not None:
             requests.close()  # the loop is over: withdraw its requests before anything else can fail
+        if _idle_rescue is not None:
+            _idle_rescue.close()
         if bus is not None:
             if loop is not None and pacer is not None and stats_pub is not None:
                 _publish_stats(stats_pub, loop, pacer, bus, time.monotonic(), final=True)

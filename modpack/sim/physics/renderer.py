@@ -43,9 +43,14 @@ def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
 # whole stack) SCHED_IDLE alone drew no frame at all: deploy halted on a stale camera and the
 # renderer missed its stop budget. So it starts at SCHED_BATCH (a fair share that still never
 # preempts a waking control loop: the first frames also start the GL context), goes idle once
-# frames come on time, and takes the fair share again while a due frame waits too long.
+# frames come on time, and takes the fair share again while a due frame waits too long. But a
+# starved thread at SCHED_IDLE gets no CPU to notice it is starved: frames stopped for up to 5 s
+# in a loaded test run. So the runtime's watcher (runtime/idle_rescue.py) moves it to the fair
+# share when its loop stops beating; each time it was starved, it keeps the fair share twice as
+# long before it tries idle again.
 STARVED_AFTER_S = 0.5  # s a due frame may wait before the renderer takes a fair share
-FAIR_SHARE_MIN_S = 2.0  # s it keeps the fair share once taken, before it tries idle again
+FAIR_SHARE_MIN_S = 2.0  # s it keeps the fair share the first time, doubled per starvation
+FAIR_SHARE_MAX_S = 60.0  # s, the longest it keeps the fair share before it tries idle again
 IDLE_POLICY = "idle"
 
 
@@ -105,7 +110,7 @@ class CameraRenderer(LoopProcess):
             return
         drawn_before = [self.next_frame[n] for n in due if self.next_frame[n] > 0.0]  # 0: its first frame
         if drawn_before:
-            self._keep_a_share(now, now - min(drawn_before))
+            self._keep_a_share(now, now - min(drawn_before), self._rescued())
         if state.stamp != self._last_stamp:
             self._apply(state)
             self._last_stamp = state.stamp
@@ -121,17 +126,31 @@ class CameraRenderer(LoopProcess):
             self.frames += 1
             self.render_ms += 1000 * (time.perf_counter() - t0)
 
-    def _keep_a_share(self, now: float, late: float) -> None:
-        """SCHED_BATCH while frames are starved (`late`: s the oldest due frame waited), SCHED_IDLE
-        once they come on time after FAIR_SHARE_MIN_S at the fair share."""
+    def _keep_a_share(self, now: float, late: float, rescued: bool = False) -> None:
+        """SCHED_BATCH while frames are starved (`late`: s the oldest due frame waited; `rescued`:
+        the watcher already moved it there), SCHED_IDLE once they come on time after the fair
+        share's hold (FAIR_SHARE_MIN_S, doubled per starvation up to FAIR_SHARE_MAX_S)."""
         if self.fair_share_since is None:
-            if late > STARVED_AFTER_S:
-                set_background_policy("batch")
+            if late > STARVED_AFTER_S or rescued:
+                if not rescued:
+                    set_background_policy("batch")
                 self.fair_share_since = now
                 self.fair_share_times += 1
-        elif late < min(self.periods.values()) and now - self.fair_share_since > FAIR_SHARE_MIN_S:
+        elif late < min(self.periods.values()) and now - self.fair_share_since > self._hold():
             set_background_policy(IDLE_POLICY)
             self.fair_share_since = None
+
+    def _hold(self) -> float:
+        return min(FAIR_SHARE_MAX_S, FAIR_SHARE_MIN_S * 2.0 ** max(0, self.fair_share_times - 1))
+
+    def _rescued(self) -> bool:
+        """Idle by its own choice, but the watcher moved it to the fair share (it was starved)."""
+        if self.fair_share_since is not None:
+            return False
+        try:
+            return os.sched_getscheduler(0) != os.SCHED_IDLE
+        except (OSError, AttributeError):
+            return False
 
     def status(self) -> str:
         if self.seed is None:
