@@ -11,13 +11,13 @@ import time
 
 import numpy as np
 import pytest
-from websockets.sync.client import connect
 
 from modpack.bus import Bus, BusSettings
 from modpack.bus.messages import BaseCommand, BaseState
 from modpack.config import compose
 from modpack.modules.base.calibration import load_geometry
 from modpack.modules.base.frames import phone_pose, upright
+from modpack.modules.base.phone_link import PhoneLink
 from modpack.modules.base.messages import TELEOP_STREAM, BaseTeleop
 from modpack.runtime.plan import plan_teleop
 from modpack.runtime.supervisor import Supervisor
@@ -31,7 +31,7 @@ class Phone:
     """The test's phone: sends WebXR poses of an operator at x metres (heading 0) at 60 Hz."""
 
     def __init__(self, url, cafile, geometry):
-        self.ws = connect(url, ssl=ssl.create_default_context(cafile=cafile), open_timeout=10).__enter__()
+        self.ws = PhoneLink(url, ssl.create_default_context(cafile=cafile), open_timeout=10)
         assert json.loads(self.ws.recv(timeout=5))["type"] == "paired"
         self.geometry = geometry
         self.seq = 0

@@ -12,10 +12,10 @@ import urllib.request
 import pytest
 from cryptography import x509
 from websockets.exceptions import InvalidStatus
-from websockets.sync.client import connect
 
 from modpack.modules.base.certs import certificate_addresses, ensure_certificate, machine_addresses
 from modpack.modules.base.pairing import Pairing
+from modpack.modules.base.phone_link import PhoneLink
 from modpack.modules.base.protocol import PoseInbox
 from modpack.modules.base.server import PhoneServer
 
@@ -41,7 +41,7 @@ def served(tmp_path, port):
 def _ws(server, ctx, **query):
     q = "&".join(f"{k}={v}" for k, v in query.items())
     # a loaded host can hold the server thread's TLS handshake for seconds (a fresh-clone run timed out at 5)
-    return connect(f"wss://127.0.0.1:{server.port}/ws?{q}", ssl=ctx, open_timeout=30)
+    return PhoneLink(f"wss://127.0.0.1:{server.port}/ws?{q}", ctx, open_timeout=30)
 
 
 def _wait(predicate, timeout=5.0):
@@ -156,3 +156,36 @@ def test_a_busy_port_is_one_line(served, tmp_path):
     other = PhoneServer("127.0.0.1", server.port, server.cert, Pairing(None), PoseInbox())
     with pytest.raises(ServerError, match=f"cannot serve the phone page on 127.0.0.1:{server.port}"):
         other.start()
+
+
+def test_the_test_phone_does_all_its_tls_on_one_thread(served, monkeypatch):
+    """The phone link (the bench's and these tests' client) reads on one thread while the caller
+    writes on another; its TLS must still be one thread's: two threads in one OpenSSL
+    connection (websockets' sync client) lost one upgrade request in 150 to 300 on a loaded host."""
+    import threading
+
+    server, inbox, ctx, _ = served
+    touched: set[str] = set()
+
+    def recording(cls, name):
+        original = getattr(cls, name)
+
+        def call(self, *args, **kwargs):
+            touched.add(threading.current_thread().name)
+            return original(self, *args, **kwargs)
+        monkeypatch.setattr(cls, name, call)
+
+    for cls, names in ((ssl.SSLObject, ("read", "write", "do_handshake")),
+                       (ssl.SSLSocket, ("read", "write", "recv", "recv_into", "send", "sendall", "do_handshake"))):
+        for name in names:
+            recording(cls, name)
+    with _ws(server, ctx, token=TOKEN) as phone:
+        got: list = []
+        reader = threading.Thread(target=lambda: got.extend(json.loads(m)["type"] for m in phone), name="reader")
+        reader.start()
+        for i in range(1, 21):
+            phone.send(pose(i, drive=True))
+        _wait(lambda: inbox.latest is not None and inbox.latest.seq == 20)
+    reader.join(10)
+    assert "ack" in got and not reader.is_alive()
+    assert touched - {"phone-server"} == {"phone-link"}, touched

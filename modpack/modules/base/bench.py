@@ -37,10 +37,9 @@ def bench_mapping(n: int = 20000) -> dict:
 def bench_link(seconds: float = 5.0, rate_hz: float = 60.0) -> dict:
     """Poses at `rate_hz` over a real TLS websocket to the real server on 127.0.0.1: the rate
     the server receives and the round trip of each pose's acknowledgement."""
-    from websockets.sync.client import connect
-
     from modpack.modules.base.certs import ensure_certificate
     from modpack.modules.base.pairing import Pairing
+    from modpack.modules.base.phone_link import PhoneLink
     from modpack.modules.base.protocol import PoseInbox
     from modpack.modules.base.server import PhoneServer
     from modpack.runtime.ports import free_tcp_port
@@ -55,7 +54,7 @@ def bench_link(seconds: float = 5.0, rate_hz: float = 60.0) -> dict:
         sent: dict[int, float] = {}
         try:
             ctx = ssl.create_default_context(cafile=str(cert.certfile))
-            with connect(f"wss://127.0.0.1:{port}/ws?token=benchcode1", ssl=ctx) as ws:
+            with PhoneLink(f"wss://127.0.0.1:{port}/ws?token=benchcode1", ctx) as ws:
                 ws.recv(timeout=5)
 
                 def receive() -> None:
