@@ -187,5 +187,8 @@ def test_the_test_phone_does_all_its_tls_on_one_thread(served, monkeypatch):
             phone.send(pose(i, drive=True))
         _wait(lambda: inbox.latest is not None and inbox.latest.seq == 20)
     reader.join(10)
-    assert "ack" in got and not reader.is_alive()
+    assert "ack" in got and not reader.is_alive()  # its iteration ended with the close
+    from websockets.exceptions import ConnectionClosed
+    with pytest.raises(ConnectionClosed):
+        phone.recv(timeout=1)  # after the close: at once, never a wait on a loop that is gone
     assert touched - {"phone-server"} == {"phone-link"}, touched

@@ -18,9 +18,17 @@ import threading
 from typing import Any, Coroutine, Iterator, Optional
 
 from websockets.asyncio.client import connect
-from websockets.exceptions import ConnectionClosed
+from websockets.exceptions import ConnectionClosed, ConnectionClosedOK
 
 CALL_TIMEOUT_S = 30.0  # s a send or a close may take on a loaded host
+
+
+async def _cancel_the_rest() -> None:
+    """Every other task of the loop cancelled and finished (no task is left pending at its close)."""
+    tasks = [t for t in asyncio.all_tasks() if t is not asyncio.current_task()]
+    for task in tasks:
+        task.cancel()
+    await asyncio.gather(*tasks, return_exceptions=True)
 
 
 class PhoneLink:
@@ -31,6 +39,9 @@ class PhoneLink:
 
     def __init__(self, url: str, ssl_context: Optional[ssl.SSLContext], open_timeout: float = 10.0):
         self._loop = asyncio.new_event_loop()
+        self._lock = threading.Lock()
+        self._stopped = False  # the loop is stopping or stopped: calls end as a closed connection
+        self._pending: set[concurrent.futures.Future] = set()
         self._thread = threading.Thread(target=self._loop.run_forever, name="phone-link", daemon=True)
         self._thread.start()
         try:
@@ -44,19 +55,36 @@ class PhoneLink:
         return await connect(url, ssl=ssl_context, open_timeout=open_timeout)
 
     def _call(self, coro: Coroutine[Any, Any, Any], timeout: Optional[float]) -> Any:
-        future = asyncio.run_coroutine_threadsafe(coro, self._loop)
+        """`coro` run on the link's loop; after `close` (a reader thread still iterating, say)
+        ConnectionClosedOK, never a wait on a loop that no longer runs."""
+        with self._lock:
+            if self._stopped:
+                coro.close()
+                raise ConnectionClosedOK(None, None)
+            future = asyncio.run_coroutine_threadsafe(coro, self._loop)
+            self._pending.add(future)
         try:
             return future.result(timeout)
         except concurrent.futures.TimeoutError:
             future.cancel()
             raise TimeoutError(f"the phone link did not answer within {timeout:.0f} s") from None
+        except concurrent.futures.CancelledError:
+            if self._stopped:  # cancelled by the close
+                raise ConnectionClosedOK(None, None) from None
+            raise
+        finally:
+            with self._lock:
+                self._pending.discard(future)
 
     def send(self, text: str) -> None:
         self._call(self._ws.send(text), CALL_TIMEOUT_S)
 
     def recv(self, timeout: Optional[float] = None) -> str:
         """The next message; TimeoutError after `timeout` s (None: wait), ConnectionClosed at the end."""
-        return self._call(asyncio.wait_for(self._ws.recv(), timeout), None if timeout is None else timeout + 5.0)
+        return self._call(self._recv(timeout), None if timeout is None else timeout + 5.0)
+
+    async def _recv(self, timeout: Optional[float]) -> str:
+        return await asyncio.wait_for(self._ws.recv(), timeout)
 
     def __iter__(self) -> Iterator[str]:
         while True:
@@ -66,7 +94,7 @@ class PhoneLink:
                 return
 
     def close(self) -> None:
-        if self._loop.is_closed():
+        if self._stopped:
             return
         try:
             self._call(self._ws.close(), CALL_TIMEOUT_S)
@@ -74,8 +102,20 @@ class PhoneLink:
             self._stop_loop()
 
     def _stop_loop(self) -> None:
+        """Stop the loop; a call still waiting on it (it will not run now) ends as a closed connection."""
+        with self._lock:
+            self._stopped = True
+            waiting = list(self._pending)
+        if self._thread.is_alive():
+            try:
+                asyncio.run_coroutine_threadsafe(_cancel_the_rest(), self._loop).result(CALL_TIMEOUT_S)
+            except (concurrent.futures.TimeoutError, RuntimeError):
+                pass
         self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join(CALL_TIMEOUT_S)
+        for future in waiting:
+            if not future.done():
+                future.set_exception(ConnectionClosedOK(None, None))
         if not self._thread.is_alive():
             self._loop.close()
 
