@@ -6,6 +6,8 @@ the neck following the head, and hold / re-engage on a stale stream."""
 from __future__ import annotations
 
 import math
+import os
+import signal
 import subprocess
 import sys
 import threading
@@ -216,3 +218,33 @@ def test_decoupling_follow_and_hold_against_a_fake_headset(port):
     resumed = [m for m in of("resumed") if not m.holding]
     assert resumed and np.allclose(resumed[0].position, held, atol=2e-3)
     assert fake.streams_opened == 1  # one stream throughout: a pause is not a reconnect
+
+
+def test_a_sigterm_to_the_whole_process_group_stops_the_run_in_its_budget(port, tmp_path):
+    """`timeout 600 modpack teleop ...`, or a service manager, sends SIGTERM to every process of
+    the group, the scripted headset's child too. That child died in its stop Event's wait, and
+    the module's set() of that Event then waited for it forever: "head: did not stop within 5 s
+    and was killed". The child now leaves SIGTERM to its module, which stops it over a pipe."""
+    log = tmp_path / "out.txt"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "modpack.cli.main", "teleop", "robot=arx5", "modules=[head]",
+                                 "operator=scripted", "duration=300", "dashboard=false", "bus.ready_timeout=120",
+                                 f"bus.listen=[tcp/127.0.0.1:{port}]"],
+                                stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    targets: list[HeadTarget] = []
+    try:
+        settings = BusSettings(robot="arx5", listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"])
+        with Bus(settings, "test-watch") as bus:
+            bus.subscribe(TARGET_STREAM, HeadTarget, targets.append)
+            deadline = time.monotonic() + 180
+            while len(targets) < 30 and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.1)  # the headset streams: its child is in its loop
+        assert len(targets) >= 30, log.read_text()[-3000:]
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=90)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    text = log.read_text()
+    assert "stopped: SIGTERM" in text and "did not stop" not in text, text[-3000:]

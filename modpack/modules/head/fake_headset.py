@@ -404,12 +404,16 @@ class RecordedHead:
 
 # -- child process for operator=scripted --------------------------------------------------
 def run_scripted_headset(spec: dict, body, stats, ready, stop) -> None:
-    """Serve a scripted head on spec["host"]:12345 until `stop` is set or the parent dies.
+    """Serve a scripted head on spec["host"]:12345 until `stop` (a pipe's reading end) has a
+    message or an end, or the parent dies.
 
     `body` is a shared array [valid, x, y, yaw] the head module fills from state/base; `stats`
     a shared array [poses sent, streams, video frames received, video rate Hz].
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the module stops us
+    # Ctrl-C, or a SIGTERM to the whole group (`timeout`, a service manager), reaches us too:
+    # the module stops us, in its teardown
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     parent = os.getppid()
 
     def body_pose():
@@ -440,12 +444,13 @@ def run_scripted_headset(spec: dict, body, stats, ready, stop) -> None:
         return
     ready.put("")
     try:
-        while not stop.is_set() and os.getppid() == parent:
+        while os.getppid() == parent:
             now = time.monotonic()
             s = headset.summary(now)
             stats[0], stats[1] = float(s["sent"]), float(s["streams"])
             stats[2], stats[3] = float(s["video_frames"]), float(s["video_rate_hz"])
-            stop.wait(0.2)
+            if stop.poll(0.2):  # told to stop, or the module's end closed
+                break
     finally:
         headset.stop()
         if follow is not None:

@@ -149,7 +149,9 @@ class HeadModule(Module):
     def _start_scripted_headset(self) -> None:
         ctx = mp.get_context("spawn")
         self.child_stats = ctx.Array("d", 4)
-        self.child_stop = ctx.Event()
+        # a pipe, not an Event: an Event's set() waits for every waiter to wake, forever for one
+        # that died in its wait (a SIGTERM to the whole process group left the module hung)
+        stop_end, self.child_stop = ctx.Pipe(duplex=False)
         ready = ctx.Queue()
         script = self.cfg.operator.scripted
         try:
@@ -168,7 +170,7 @@ class HeadModule(Module):
 
             spec["follow"] = {"bus": child_settings(self.bus), "stream": keys.OPERATOR_HEAD}
         child = ctx.Process(target=run_scripted_headset, name="modpack-scripted-headset",
-                            args=(spec, self.body, self.child_stats, ready, self.child_stop), daemon=True)
+                            args=(spec, self.body, self.child_stats, ready, stop_end), daemon=True)
         child.start()
         self.child = child  # only a started child is joined at teardown
         start_timeout = max(SCRIPTED_START_TIMEOUT, float(self.cfg.bus.ready_timeout))
@@ -191,7 +193,10 @@ class HeadModule(Module):
         supervisor allows 5 s in all)."""
         self.stopped = True
         if self.child is not None:
-            self.child_stop.set()
+            try:
+                self.child_stop.send_bytes(b"stop")
+            except OSError:  # it is gone already
+                pass
         if self.client is not None:
             self.client.close(timeout=1.0)
         if self.video is not None:
