@@ -24,6 +24,7 @@ from modpack.robots.model import RobotModel
 from modpack.runtime.plan import EXPERT_OPERATOR_TARGET, SCRIPTED_OPERATOR_TARGET, plan_teleop
 from modpack.tasks import cloth_expert
 from modpack.tasks.cloth_expert import ClothExpert
+from tests.conftest import free_port
 
 CFG = ["robot=arx5", "robot.bridge.backend=mujoco", "task=cloth", "operator=scripted"]
 FOVY = np.radians(60.0)  # the head camera's vertical field of view (scene.py)
@@ -216,7 +217,7 @@ def test_one_seeded_cloth_episode_through_the_stack_succeeds(tmp_path, hermetic_
                for k, v in (("width", 160), ("height", 120))]
     proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "record", *CFG, "modules=[arms,base,head]",
                            "episodes=1", "duration=110", "task.max_episode_s=110", f"record.root={tmp_path}",
-                           "dashboard=false", "modules.arms.comm_retries=20", *cameras],
+                           "dashboard=false", "modules.arms.comm_retries=20", f"bus.listen=[tcp/127.0.0.1:{free_port()}]", "modules.base.host=127.0.0.1", f"modules.base.port={free_port()}", *cameras],
                           capture_output=True, text=True, timeout=850)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     attrs = zarr.open_group(str(tmp_path / "cloth" / "episode_000001"), mode="r").attrs

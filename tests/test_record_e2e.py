@@ -13,6 +13,7 @@ import pytest
 import zarr
 
 from modpack.datasets.reader import Dataset
+from tests.conftest import free_port
 
 pytestmark = pytest.mark.slow
 
@@ -33,7 +34,7 @@ def recorded(tmp_path_factory):
     cameras = [f"robot.cameras.{c}.{k}={v}" for c in ("head", "left_wrist", "right_wrist")
                for k, v in (("width", 320), ("height", 240))]
     proc = _run(["record", "robot=arx5", "modules=[arms,base,head]", "operator=scripted", "task=cloth",
-                 "episodes=2", "duration=10", f"record.root={root}", "dashboard=false", "modules.arms.comm_retries=10",
+                 "episodes=2", "duration=10", f"record.root={root}", "dashboard=false", f"bus.listen=[tcp/127.0.0.1:{free_port()}]", "modules.base.host=127.0.0.1", f"modules.base.port={free_port()}", "modules.arms.comm_retries=10",
                  *cameras])
     return root, proc
 

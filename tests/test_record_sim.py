@@ -15,6 +15,7 @@ from modpack.bus.messages import SimState
 from modpack.recording.sim_episodes import SimEpisodes
 from modpack.tasks.base import scenario_for_seed
 from modpack.tasks.cloth import ClothTask
+from tests.conftest import free_port
 
 
 class _Bus:
@@ -60,7 +61,7 @@ def test_unattended_episodes_in_the_mujoco_world(tmp_path):
                for k, v in (("width", 160), ("height", 120))]
     proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "record", "robot=arx5",
                            "robot.bridge.backend=mujoco", "task=cloth", "operator=scripted", "episodes=2",
-                           "duration=3", f"record.root={tmp_path}", "dashboard=false", *cameras],
+                           "duration=3", f"record.root={tmp_path}", "dashboard=false", f"bus.listen=[tcp/127.0.0.1:{free_port()}]", *cameras],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     for number in (1, 2):

@@ -82,6 +82,7 @@ def test_the_watcher_moves_a_thread_that_stops_beating_out_of_sched_idle():
 
     def worker() -> None:  # the class is per thread: the test's own stays as it is
         rescue = IdleRescue(starved_after=0.2)
+        seen["own group"] = os.getpgid(rescue._proc.pid) != os.getpgid(0)  # the run's Ctrl-C is not for it
         try:
             os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
             end = time.monotonic() + 1.0
@@ -100,7 +101,7 @@ def test_the_watcher_moves_a_thread_that_stops_beating_out_of_sched_idle():
     t = threading.Thread(target=worker)
     t.start()
     t.join(30)
-    assert seen == {"beating": os.SCHED_IDLE, "silent": os.SCHED_BATCH, "watcher": 0}
+    assert seen == {"own group": True, "beating": os.SCHED_IDLE, "silent": os.SCHED_BATCH, "watcher": 0}
 
 
 def test_once_stopping_a_worker_stays_in_the_normal_class(monkeypatch):

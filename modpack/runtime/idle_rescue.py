@@ -9,7 +9,8 @@ So a thread that enters SCHED_IDLE gets a watcher: a small process in the normal
 sleeps on a pipe. The thread writes a byte to it on each loop iteration (`beat`); when none
 comes for `starved_after` s, the watcher moves the thread to SCHED_BATCH (a fair share). The
 thread decides itself when to go back (see sim/physics/renderer.py). The watcher exits when
-the pipe closes, with its owner's exit or kill.
+the pipe closes, with its owner's exit or kill; it runs in a process group of its own, so a
+Ctrl-C or a SIGTERM to the run's group (its owner's to handle) never reaches it.
 
     python -m modpack.runtime.idle_rescue FD TID STARVED_AFTER_S
 """
@@ -34,7 +35,8 @@ class IdleRescue:
         self.tid = threading.get_native_id()
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "modpack.runtime.idle_rescue", str(read_fd), str(self.tid), str(starved_after)],
-            pass_fds=(read_fd,), stdin=subprocess.DEVNULL, close_fds=True)
+            pass_fds=(read_fd,), stdin=subprocess.DEVNULL, close_fds=True,
+            process_group=0)  # a group of its own: a Ctrl-C or SIGTERM to the run's group is its owner's to handle
         os.close(read_fd)
 
     def beat(self) -> None:
