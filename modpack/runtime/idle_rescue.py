@@ -32,9 +32,9 @@ class IdleRescue:
     def __init__(self, starved_after: float = STARVED_AFTER_S):
         read_fd, self._write_fd = os.pipe()
         os.set_blocking(self._write_fd, False)
-        self.tid = threading.get_native_id()
+        tid = threading.get_native_id()
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "modpack.runtime.idle_rescue", str(read_fd), str(self.tid), str(starved_after)],
+            [sys.executable, "-m", "modpack.runtime.idle_rescue", str(read_fd), str(tid), str(starved_after)],
             pass_fds=(read_fd,), stdin=subprocess.DEVNULL, close_fds=True,
             process_group=0)  # a group of its own: a Ctrl-C or SIGTERM to the run's group is its owner's to handle
         os.close(read_fd)
@@ -43,7 +43,7 @@ class IdleRescue:
         """The thread is running. A full pipe (a watcher that lags) loses nothing that matters."""
         try:
             os.write(self._write_fd, b"\0")
-        except (BlockingIOError, OSError):
+        except OSError:  # BlockingIOError when full, BrokenPipeError once the watcher is gone
             pass
 
     def close(self) -> None:
