@@ -5,6 +5,7 @@ recorded one, and the chunk player's phases (safe start, play, hold, halt)."""
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from modpack.bus import keys
-from modpack.bus.messages import BaseState, JointState
+from modpack.bus.messages import BaseCommand, BaseState, CameraFrame, DepthFrame, JointState
 from modpack.config import compose
 from modpack.datasets import interpolate
 from modpack.datasets.reader import Dataset
@@ -20,8 +21,9 @@ from modpack.datasets.samples import episode_samples, live_anchors, observation_
 from modpack.datasets.synthetic_episodes import write_dataset
 from modpack.deploy.buffers import Snapshot
 from modpack.deploy.commands import ActionDecoder, CommandLayout, DeployError
-from modpack.deploy.messages import CHUNK_STREAM, PLAYER_STREAM, ActionChunk
+from modpack.deploy.messages import CHUNK_STREAM, PLAYER_STREAM, ActionChunk, PlayerState
 from modpack.deploy.player import ChunkPlayer
+from modpack.deploy.policy_process import PolicyProcess
 from modpack.recording.messages import CONTROL_STREAM, EpisodeEvent
 from modpack.robots.model import RobotModel
 from tests.conftest import FakeBus
@@ -101,16 +103,20 @@ def recorded(tmp_path_factory):
     return cfg, Dataset(path).episodes()[0]
 
 
-def test_observations_built_from_live_buffers_equal_those_training_reads_from_disk(recorded):
+@pytest.mark.parametrize("anchor", ["state", "command"])
+def test_observations_built_from_live_buffers_equal_those_training_reads_from_disk(recorded, anchor):
     cfg, ep = recorded
+    if anchor == "command":  # the base action's reference: the cmd/base the player sent, as recorded
+        cfg = cfg.copy()
+        cfg.policy.base_anchor = "command"
     spec = observation_spec(cfg)
     samples = episode_samples(ep, spec)
-    streams = {s for s, _ in spec.proprio} | {i.stream for i in spec.images} | set(spec.torque) | {keys.BASE_STATE}
+    streams = {s for s, _ in spec.proprio} | {i.stream for i in spec.images} | set(spec.torque) | {keys.BASE_STATE, keys.BASE_COMMAND}
     for i in (3, 12, len(samples) - 2):
         now = samples.anchors[i] + 0.001
         snaps = {}
         for stream in streams:  # what had arrived by `now`, as deploy's buffers hold it
-            columns = [c for c in ("position", "gripper", "effort", "pose") if c in ep.groups[stream]] if "camera" not in stream else []
+            columns = [c for c in ("position", "gripper", "effort", "pose", "x", "y", "yaw") if c in ep.groups[stream]] if "camera" not in stream else []
             data = ep.read(stream, ["t", "recv", *columns])
             rows = [(data["t"][k], data["recv"][k], {c: data[c][k] for c in columns}) for k in range(len(data["t"]))]
             snaps[stream] = Snapshot(rows)
@@ -126,6 +132,69 @@ def test_observations_built_from_live_buffers_equal_those_training_reads_from_di
         for name, index in expected["frames"].items():
             assert np.array_equal(live.frames[name], index), name
         assert np.allclose(live.base_pose[-1], samples.base_pose[i])
+
+
+class _StayPolicy(PolicyProcess):
+    """No network: every chunk says "stay" (the base action zero: the anchor pose itself)."""
+
+    def load(self) -> None:
+        pass
+
+    def observation(self):
+        _, anchors, seen, measured = self.observed()
+        return None, float(anchors[-1]), seen.base_pose[-1], measured
+
+    def infer(self, obs, p):
+        actions = np.zeros((self.spec.horizon, self.spec.action_dim))
+        actions[:, 6:12] = [1, 0, 0, 0, 1, 0]  # the head pose's rotation: identity (rot6d)
+        return actions
+
+
+def _feed(proc) -> None:
+    """One fresh row into every buffer the policy process waits for."""
+    for stream, buf in proc.buffers.items():
+        if stream.startswith("camera/"):
+            msg = (DepthFrame(capture_stamp=time.monotonic(), depth=np.zeros((4, 4), np.uint16)) if stream.endswith("/depth")
+                   else CameraFrame(capture_stamp=time.monotonic(), image=np.zeros((4, 4, 3), np.uint8)))
+        elif stream == keys.BASE_STATE:
+            msg = BaseState(pose=np.array([1.0, 2.0, 0.3]), velocity=np.zeros(3))
+        else:
+            n = len(proc.cfg.robot.groups[stream.split("/", 1)[1]].joints)
+            msg = JointState(position=np.zeros(n), velocity=np.zeros(n), effort=np.zeros(n), gripper=np.array([0.05]))
+        msg.stamp = time.monotonic()
+        buf.add(msg)
+
+
+def test_the_command_anchor_needs_no_command_to_start_then_decodes_from_the_one_sent():
+    """policy.base_anchor=command: the player's cmd/base is buffered but never waited for or
+    stale (nothing is commanded before the first chunk: the measured pose stands in); once the
+    player has commanded the base, a chunk's base target is taken from that command."""
+    cfg = compose(["robot=arx5", "task=cloth", "policy.base_anchor=command"])
+    proc = _StayPolicy(cfg, FakeBus(), "policy")
+    proc.setup()
+    assert keys.BASE_COMMAND in proc.commanded and keys.BASE_COMMAND not in proc.buffers
+    base = CommandLayout(cfg.robot).slot("base", "base").at
+
+    def answer(request):
+        proc.player = PlayerState(episode="episode_000001", phase="playing", request=request, need_by=0.0,
+                                  holds=0, chunks=request, reason="")
+        if request == 0:
+            proc.step(time.monotonic())  # the episode opens: every buffer starts empty
+            assert not proc.bus.put.get(CHUNK_STREAM)  # waiting for the observed streams' first rows
+        _feed(proc)
+        proc.step(time.monotonic())
+        chunk = proc.bus.put[CHUNK_STREAM][-1]
+        assert chunk.request == request and chunk.stop == "", chunk.stop
+        return np.asarray(chunk.commands)[0, base]
+
+    assert np.allclose(answer(0), [1.0, 2.0, 0.3])  # the measured pose: nothing commanded yet
+    sent = BaseCommand(x=1.5, y=2.5, yaw=0.4)
+    sent.stamp = time.monotonic()
+    proc.commanded[keys.BASE_COMMAND].add(sent)
+    assert np.allclose(answer(1), [1.5, 2.5, 0.4])  # the target commanded, not the pose measured
+    measured = _StayPolicy(compose(["robot=arx5", "task=cloth"]), FakeBus(), "policy")
+    measured.setup()
+    assert not measured.commanded  # the paper's anchor buffers no command
 
 
 def test_live_anchors_end_at_the_newest_frame_and_keep_the_training_spacing():

@@ -150,3 +150,43 @@ def test_a_repeated_stamp_is_not_an_error():
     assert np.allclose(interpolate.linear(t, v, np.array([1.5])), [[1.5]])
     rot = Rotation.from_euler("z", [[0], [10], [10], [20]], degrees=True)
     assert np.isclose(interpolate.slerp(t, rot, np.array([1.5])).as_euler("zyx", degrees=True)[0, 0], 15.0)
+
+
+def test_the_command_anchor_takes_the_base_target_last_commanded_at_each_anchor(episode):
+    """policy.base_anchor=command: the base action is relative to the cmd/base row at or before
+    each anchor (the synthetic base lags its command, so the measured pose is another one)."""
+    cfg, ep = episode
+    from modpack.datasets.sync import read_times
+
+    measured = episode_samples(ep, observation_spec(cfg))
+    spec = observation_spec(compose(["robot=arx5", "task=cloth", "policy.base_anchor=command"]))
+    s = episode_samples(ep, spec)
+    t = read_times(ep, "cmd/base")
+    cmd = ep.read("cmd/base", ["x", "y", "yaw"])
+    for k in (0, len(s) // 2, len(s) - 1):
+        j = np.searchsorted(t, s.anchors[k], side="right") - 1
+        assert j >= 0 and t[j] <= s.anchors[k]
+        assert np.allclose(s.base_pose[k], [cmd["x"][j], cmd["y"][j], cmd["yaw"][j]])
+    assert np.abs(s.base_pose - measured.base_pose).max() > 1e-3  # not the measured pose
+    assert np.array_equal(s.actions, measured.actions)  # the targets themselves are the same
+    k = 2
+    rel = interpolate.relative_se2(s.actions[k:k + 16, :3], s.base_pose[k])
+    assert np.allclose(s.sample(k, 2, 16)["action"][:, :3], rel, atol=1e-6)
+
+
+def test_before_the_first_base_command_the_measured_pose_stands_in():
+    from modpack.datasets.samples import commanded_base
+
+    columns = {"x": np.array([1.0, 2.0]), "y": np.array([10.0, 20.0]), "yaw": np.array([0.1, 0.2])}
+    measured = np.array([[7.0, 7.0, 0.7]] * 3)
+    out = commanded_base(np.array([1.0, 2.0]), lambda stream, c: columns[c], np.array([0.5, 1.5, 2.5]), measured)
+    assert np.allclose(out, [[7.0, 7.0, 0.7], [1.0, 10.0, 0.1], [2.0, 20.0, 0.2]])
+    none = commanded_base(np.zeros(0), lambda stream, c: np.zeros(0), np.array([0.5]), measured[:1])
+    assert np.allclose(none, measured[:1])  # nothing commanded yet (a deploy's first chunk)
+
+
+def test_a_base_anchor_that_is_neither_is_one_line():
+    from modpack.config.compose import ConfigError
+
+    with pytest.raises(ConfigError, match="policy.base_anchor"):
+        compose(["robot=arx5", "task=cloth", "policy.base_anchor=odometry"])

@@ -184,6 +184,7 @@ class PolicyConfig:
     horizon: int = 16  # actions per predicted chunk (at task.obs_rate_hz); [1, 256]
     n_action_steps: int = 8  # actions executed from each chunk; [1, horizon]
     n_obs_steps: int = 2  # observation frames of history (at task.obs_rate_hz); [1, 16]
+    base_anchor: str = "state"  # the pose a relative base action is taken from: state (the base pose measured at the observation, the paper's) or command (the base target commanded at the observation, so the base's own tracking error does not add up from chunk to chunk; the measured pose before the first command); state|command
     num_train_timesteps: int = 100  # DDPM diffusion steps at training; [1, 10000]
     num_inference_steps: int = 16  # DDIM denoising steps per chunk at inference; [1, num_train_timesteps]
     vision_encoder: str = "auto"  # image encoder: vit_tiny, vit_small, vit_base, clip_vit_b16 (ViT-B/16 as CLIP's image tower), or auto: clip_vit_b16 where CUDA is present, vit_tiny on the CPU

@@ -73,6 +73,8 @@ def validate(cfg: DictConfig) -> None:
     if cfg.get("record") is not None:
         check_choice("record.image_codec", cfg.record.image_codec, ("jpeg", "jpegxl", "png"))
         check_choice("record.unattended_outcome", cfg.record.unattended_outcome, ("success", "failure"))
+    if cfg.get("policy") is not None:
+        check_choice("policy.base_anchor", cfg.policy.base_anchor, ("state", "command"))
     if cfg.get("deploy") is not None:
         check_choice("deploy.replay_base", cfg.deploy.replay_base, ("observed", "recorded"))
     if cfg.get("task") is not None and cfg.task.get("sim"):

@@ -7,7 +7,8 @@ the frames of the task's cameras, the joint and gripper states, the joint-effort
 nothing captured after the anchor. The actions are what the operator commanded (`cmd/*` and
 the head module's `head/target`), interpolated at the anchors by their representation (linear,
 SLERP for orientations); the base action is relative to the base's measured pose at the
-observation's anchor, everything else absolute.
+observation's anchor (or, with `policy.base_anchor=command`, to the base target last
+commanded at it), everything else absolute.
 
 A sample i holds the observations of anchors i-n_obs+1 .. i and the actions of anchors
 i .. i+horizon-1; both are padded at the episode's edges with its first or last anchor.
@@ -66,6 +67,7 @@ class ObservationSpec:
     actions: tuple[ActionSegment, ...]
     n_obs_steps: int
     horizon: int
+    base_anchor: str = "state"  # policy.base_anchor: the base action relative to the measured pose or the commanded one
 
     @property
     def action_dim(self) -> int:
@@ -119,7 +121,8 @@ def observation_spec(cfg) -> ObservationSpec:
     return ObservationSpec(
         anchor=head_camera(robot), rate_hz=float(task.obs_rate_hz), images=tuple(images), proprio=tuple(proprio),
         torque=torque, torque_history=int(policy.torque_history), torque_rate_hz=float(policy.torque_rate_hz),
-        actions=tuple(actions), n_obs_steps=int(policy.n_obs_steps), horizon=int(policy.horizon))
+        actions=tuple(actions), n_obs_steps=int(policy.n_obs_steps), horizon=int(policy.horizon),
+        base_anchor=str(policy.get("base_anchor", "state")))
 
 
 # -- one episode --------------------------------------------------------------------------
@@ -142,7 +145,7 @@ class EpisodeSamples:
     frames: dict[str, np.ndarray]  # ImageInput.name -> N frame indices into its stream
     proprio: np.ndarray  # N x P
     torque: np.ndarray  # N x arms x torque_history x joints (empty when not observed)
-    base_pose: np.ndarray  # N x 3, the measured base pose (x, y, yaw) at each anchor
+    base_pose: np.ndarray  # N x 3, the base pose (x, y, yaw) at each anchor its base action is relative to
     actions: np.ndarray  # N x action_dim, at each anchor; the base segment absolute
     base_slice: slice | None = None  # where the base segment sits in an action
 
@@ -168,7 +171,7 @@ class Observed:
     frames: dict[str, np.ndarray]  # ImageInput.name -> N frame indices into its stream
     proprio: np.ndarray  # N x P, float32
     torque: np.ndarray  # N x arms x torque_history x joints (empty when not observed)
-    base_pose: np.ndarray  # N x 3, the measured base pose at each anchor (zeros without a base action)
+    base_pose: np.ndarray  # N x 3, the base action's reference at each anchor: measured, or commanded (zeros without a base action)
 
 
 def observes_base(spec: ObservationSpec) -> bool:
@@ -204,9 +207,26 @@ def observe(spec: ObservationSpec, clocks: dict[str, np.ndarray], read: Callable
     if observes_base(spec):
         pose = read(keys.BASE_STATE, "pose").reshape(len(clocks[keys.BASE_STATE]), -1)[:, :3]
         base_pose = interpolate.preceding(clocks[keys.BASE_STATE], pose, anchors)
+        if spec.base_anchor == "command":
+            base_pose = commanded_base(clocks.get(keys.BASE_COMMAND), read, anchors, base_pose)
     else:
         base_pose = np.zeros((len(anchors), 3))
     return Observed(frames, proprio, torque, base_pose)
+
+
+def commanded_base(times: np.ndarray | None, read: Callable[[str, str], np.ndarray], anchors: np.ndarray,
+                   measured: np.ndarray) -> np.ndarray:
+    """The base target (x, y, yaw) last commanded at or before each anchor (cmd/base), and the
+    measured pose at an anchor before the first command (a deploy's first chunk: nothing has
+    been commanded yet, and the robot stands where it was measured)."""
+    out = np.array(measured, float)
+    if times is None or not len(times):
+        return out
+    commanded = np.stack([read(keys.BASE_COMMAND, c).reshape(-1) for c in ("x", "y", "yaw")], axis=1)
+    idx = np.searchsorted(np.asarray(times, float), np.asarray(anchors, float), side="right") - 1
+    known = idx >= 0
+    out[known] = commanded[idx[known]]
+    return out
 
 
 def observation_rows(n_anchors: int, i: int, n_obs: int) -> np.ndarray:

@@ -9,7 +9,8 @@ splits rows with it; the policy process fills them with `ActionDecoder`:
 - a gripper segment is its opening;
 - the base segment is relative to the base pose the observation saw (training made it so,
   `interpolate.relative_se2`), so it becomes absolute with `interpolate.absolute_se2` from
-  that same pose;
+  that same pose: the measured one, or with `policy.base_anchor=command` the target last
+  commanded (`samples.observe` picks it either way);
 - a head-pose segment (arx5: the camera pose, xyz_rot6d) goes through the head module's neck
   solver, warm-started along the chunk, to the neck group's joint positions.
 
@@ -133,7 +134,8 @@ class ActionDecoder:
             self.neck = solver(model, str(cfg.robot.head_group), head_cfg)
 
     def commands(self, actions: np.ndarray, base_pose: np.ndarray, measured: dict[str, np.ndarray]) -> np.ndarray:
-        """`base_pose`: the base pose (x, y, yaw) the observation saw; `measured`: each group's
+        """`base_pose`: the base pose (x, y, yaw) the observation saw (its base action's
+        reference); `measured`: each group's
         measured positions (the neck solver's other joints and its warm start)."""
         actions = np.asarray(actions, float)
         if actions.ndim != 2 or actions.shape[1] != self.action_dim:

@@ -9,6 +9,11 @@ episode and the chunk), checks that every action is finite, turns it into comman
 (`commands.ActionDecoder`) and publishes it. A stale observed stream or a non-finite action
 is sent as the chunk's `stop` instead: the player halts and the robot holds.
 
+With `policy.base_anchor=command` it also buffers the player's own base targets (cmd/base):
+the base action is relative to the target commanded at the observation, as training took it
+from the recorded cmd/base. That buffer is this run's output, not an observation: it is empty
+until the player first commands the base (the measured pose stands in), and never stale.
+
 It runs as background work (SCHED_BATCH): the bridge and the player preempt it.
 """
 
@@ -21,7 +26,7 @@ from typing import Optional
 import numpy as np
 
 from modpack.bus import keys
-from modpack.bus.messages import BaseState, CameraFrame, DepthFrame, JointState
+from modpack.bus.messages import BaseCommand, BaseState, CameraFrame, DepthFrame, JointState
 from modpack.datasets.samples import live_anchors, observation_spec, observe, observes_base
 from modpack.deploy.buffers import StreamBuffer, stale_reason
 from modpack.deploy.commands import ActionDecoder, DeployError
@@ -104,6 +109,10 @@ class PolicyProcess(LoopProcess):
             self._buffer(stream, JointState, tuple(sorted(columns)), keep)
         if observes_base(self.spec):
             self._buffer(keys.BASE_STATE, BaseState, ("pose",), keep)
+        self.commanded: dict[str, StreamBuffer] = {}  # what the player sent (not observed: never waited for, never stale)
+        if observes_base(self.spec) and self.spec.base_anchor == "command":
+            buf = self.commanded[keys.BASE_COMMAND] = StreamBuffer(("x", "y", "yaw"), keep)
+            bus.subscribe(keys.BASE_COMMAND, BaseCommand, buf.add)
         bus.subscribe(PLAYER_STREAM, PlayerState, self._on_player)
         self.chunk_pub = bus.publisher(CHUNK_STREAM, ActionChunk)
 
@@ -144,7 +153,7 @@ class PolicyProcess(LoopProcess):
             return
         if p.episode != self.episode:  # a new episode: nothing observed before it counts
             self.episode, self.episode_seen = p.episode, now
-            for buf in self.buffers.values():
+            for buf in (*self.buffers.values(), *self.commanded.values()):
                 buf.clear()
         if p.phase not in WORKING or p.request < 0 or self.answered == (p.episode, p.request):
             return
@@ -188,7 +197,7 @@ class PolicyProcess(LoopProcess):
     def observed(self):
         """(each buffer's snapshot, the anchors, what the spec observes at them, each group's
         newest measured positions): what every observation is built from."""
-        snaps = {stream: buf.snapshot() for stream, buf in self.buffers.items()}
+        snaps = {stream: buf.snapshot() for stream, buf in (*self.buffers.items(), *self.commanded.items())}
         clocks = {stream: snap.clock() for stream, snap in snaps.items()}
         anchors = live_anchors(clocks[self.anchor_stream], self.spec.rate_hz, self.spec.n_obs_steps)
         seen = observe(self.spec, clocks, lambda stream, column: snaps[stream].column(column), anchors)

@@ -5,7 +5,8 @@ same observation buffers, the same staleness checks, the same decoder and chunk 
 each request it answers the chunk a perfect imitation of the episode would give, taken from
 the training samples (`datasets.samples.episode_samples`): the actions at the anchors from
 the request's time in the episode on, the base segment relative to the recorded base pose
-there, made absolute from the base pose observed now, as a trained policy's is.
+there, made absolute from the base pose observed now, as a trained policy's is (with
+`policy.base_anchor=command`, both are the base target commanded: recorded, and sent now).
 
 What it checks: that the robot, from the episode's own seeded world, does what the recorded
 commands did once they pass the training data's representation (anchors at task.obs_rate_hz,
