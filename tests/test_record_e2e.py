@@ -101,7 +101,20 @@ def test_dataset_tools_read_it_back(recorded, tmp_path):
     assert export.returncode == 0, export.stderr
     buf = zarr.open_group(str(out), mode="r")
     ends = buf["meta/episode_ends"][:]
-    assert len(ends) == 2 and 90 <= ends[0] <= 110 and 90 <= ends[1] - ends[0] <= 110  # 10 s at the task's 10 Hz, twice
+    # one row a tick of the task's 10 Hz over the span every stream covers; that span is most
+    # of the 10 s, less what a loaded host delays a stream's first sample by (a camera's
+    # first frame once 1.1 s)
+    expected = []
+    for ep in Dataset(root / "cloth").episodes():
+        spans = []
+        for stream in ep.streams:
+            d = ep.read(stream, ["t", "recv"])
+            on_recorder_clock = d["t"] + np.median(d["recv"] - d["t"])
+            spans.append((on_recorder_clock[0], on_recorder_clock[-1]))
+        overlap = min(b for _, b in spans) - max(a for a, _ in spans)
+        assert 8.0 <= overlap <= 11.0, (ep.name, overlap)
+        expected.append(int(np.floor(overlap * 10)) + 1)
+    assert list(np.diff(ends, prepend=0)) == expected, (ends, expected)
     assert buf["data/action"].shape == (ends[-1], 26)  # arx5: base 3 + head 9 + 2 x (6 + 1)
     assert buf["data/camera_head"].shape == (ends[-1], 240, 320, 3)
     assert buf["data/state_left_arm_position"].shape == (ends[-1], 6)
