@@ -152,15 +152,27 @@ class ScriptedPhone:
             if robot and robot.get("state") == trigger and self.started_at is None:
                 self.started_at = time.monotonic()
 
+    def frame_due(self, now: float, last: int | None) -> int | None:
+        """The XR frame to send at `now`: the newest on the period's grid, None when it was sent."""
+        frame = int((now - self.t0) // self.period)
+        return None if frame == last else frame
+
+    def frame_time(self, frame: int) -> float:
+        return self.t0 + frame * self.period
+
     async def _send(self, ws) -> None:
-        next_tick = time.monotonic()
+        """One pose an XR frame. Frames fall on the period's grid, as a WebXR session's fall on
+        the display's refresh, each posed and stamped at its own frame time; a frame the loop
+        was too late for is dropped, as a busy phone drops frames. Never sent late with a stamp
+        of when it went, nor bunched: two poses a millisecond apart, the tracking noise between
+        them, read as a walk faster than a person's (a tracking jump; seen on a loaded host)."""
+        last = None
         while True:
-            now = time.monotonic()
-            await ws.send(json.dumps(self.pose_message(now)))
-            next_tick += self.period
-            if next_tick < now:  # fell behind (loaded machine): do not burst to catch up
-                next_tick = now + self.period
-            await asyncio.sleep(max(0.0, next_tick - time.monotonic()))
+            frame = self.frame_due(time.monotonic(), last)
+            if frame is not None:
+                last = frame
+                await ws.send(json.dumps(self.pose_message(self.frame_time(frame))))
+            await asyncio.sleep(max(0.0, self.frame_time(last + 1) - time.monotonic()))
             if not self.parent_alive():
                 raise SystemExit(0)
 
