@@ -393,8 +393,32 @@ def test_deploy_takes_what_the_policy_was_trained_on_and_refuses_an_override_aga
 def test_deploy_may_sample_in_fewer_ddim_steps_than_training():
     from modpack.deploy.plan import adopt_trained
 
-    trained = compose(["robot=arx5", "task=cloth", "policy.num_inference_steps=16"])
+    trained = compose(["robot=arx5", "task=cloth", "policy.num_inference_steps=16", "policy.batch_size=32"])
     user = ["policy.num_inference_steps=4"]
     cfg = compose(["robot=arx5", "task=cloth", *user])
     adopt_trained(cfg, trained, user)
-    assert cfg.policy.num_inference_steps == 4
+    # and the rest of the policy is the checkpoint's (choosing the DDIM steps overrides no other
+    # policy field: it was refused as one when training had set any)
+    assert cfg.policy.num_inference_steps == 4 and cfg.policy.batch_size == 32
+
+
+def test_a_checkpoint_from_before_a_policy_field_existed_deploys_with_that_fields_default():
+    """A checkpoint trained before policy.base_anchor existed holds no such key: it was trained
+    with what the default still is (the measured anchor), not against an override."""
+    from omegaconf import OmegaConf
+
+    from modpack.deploy.plan import adopt_trained
+
+    trained = OmegaConf.create(OmegaConf.to_container(compose(["robot=arx5", "task=cloth"])))
+    del trained.policy["base_anchor"]
+    user = ["policy.num_inference_steps=4"]  # a policy.* override deploy allows
+    cfg = compose(["robot=arx5", "task=cloth", *user])
+    adopt_trained(cfg, trained, user)
+    assert cfg.policy.base_anchor == "state" and cfg.policy.num_inference_steps == 4
+    commanded = OmegaConf.create(OmegaConf.to_container(compose(["robot=arx5", "task=cloth", "policy.base_anchor=command"])))
+    cfg = compose(["robot=arx5", "task=cloth", *user])
+    adopt_trained(cfg, commanded, user)
+    assert cfg.policy.base_anchor == "command"  # taken from the checkpoint
+    against = ["policy.base_anchor=state"]
+    with pytest.raises(DeployError, match="policy.base_anchor=command"):
+        adopt_trained(compose(["robot=arx5", "task=cloth", *against]), commanded, against)

@@ -108,6 +108,8 @@ def test_resume_continues_and_an_existing_run_is_not_overwritten(dataset, tmp_pa
         Trainer(_cfg(dataset, out, "policy.epochs=3"), say=lambda line: None).run()
     with pytest.raises(PolicyError, match="other inputs or model size"):
         Trainer(_cfg(dataset, out, "policy.epochs=3", "resume=true", "policy.n_layer=3"), say=lambda line: None).run()
+    with pytest.raises(PolicyError, match="base_anchor state -> command"):  # every target means another thing
+        Trainer(_cfg(dataset, out, "policy.epochs=3", "resume=true", "policy.base_anchor=command"), say=lambda line: None).run()
     lines = []
     again = Trainer(_cfg(dataset, out, "policy.epochs=3", "resume=true"), say=lines.append).run()
     assert [e.epoch for e in again.epochs] == [2] and again.epochs[-1].step == steps + steps // 2

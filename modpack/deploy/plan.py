@@ -44,9 +44,27 @@ def overrides_for(trained_cfg, user: Sequence[str]) -> list[str]:
     return [f"robot={trained_cfg.robot.name}", f"task={trained_cfg.task.name}", *user]
 
 
+def with_policy_defaults(trained_cfg):
+    """The trained config with every policy field a checkpoint from before that field existed
+    lacks at its default (what such a checkpoint was trained with: a new field's default keeps
+    the behaviour from before it), so it is not taken for a contradiction."""
+    from modpack.config.schema import PolicyConfig
+
+    if trained_cfg.get("policy") is None:
+        return trained_cfg
+    defaults = OmegaConf.create(OmegaConf.to_container(OmegaConf.structured(PolicyConfig)))
+    out = trained_cfg.copy()
+    out.policy = OmegaConf.merge(defaults, trained_cfg.policy)
+    return out
+
+
 def adopt_trained(cfg, trained_cfg, user: Sequence[str]) -> None:
     """Put what the policy was trained on into `cfg`; DeployError for an override against it."""
+    trained_cfg = with_policy_defaults(trained_cfg)
     chosen = {key: _select(cfg, key) for key in AT_DEPLOY if _named(user, key)}
+    # what may be chosen at deploy names no trained section (policy.num_inference_steps is no
+    # override of the rest of `policy`)
+    user = [o for o in user if not any(_named([o], key) for key in AT_DEPLOY)]
     for key, value in chosen.items():  # compared as trained, then set back
         OmegaConf.update(cfg, key, OmegaConf.select(trained_cfg, key), merge=True)
     for key in TRAINED:

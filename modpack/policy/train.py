@@ -151,8 +151,10 @@ class Trainer:
         ema = Ema(policy, float(p.ema_decay))
         epoch0, step = 0, 0
         if ckpt is not None:
-            then = {**ckpt["shape"], **model_fields(checkpoint.config_of(ckpt).policy)}
-            now = {**shape.to_dict(), **model_fields(p)}
+            trained = checkpoint.config_of(ckpt).policy
+            # the base action's reference changes what every target means (the normaliser fitted on them too)
+            then = {**ckpt["shape"], **model_fields(trained), "base_anchor": str(trained.get("base_anchor", "state"))}
+            now = {**shape.to_dict(), **model_fields(p), "base_anchor": str(p.base_anchor)}
             if then != now:
                 raise PolicyError(f"resume=true: {existing} was trained with other inputs or model size "
                                   f"({_shape_difference(then, now)}); set train.out to start another run")
