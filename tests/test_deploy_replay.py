@@ -92,6 +92,14 @@ def test_a_dataset_offers_its_simulated_successes_and_an_episode_folder_any_simu
     assert replay_plan.seeds(replay_plan.episodes_to_replay(str(dataset))) == [(str(dataset / "episode_000001"), 7)]
 
 
+def test_a_dataset_named_by_its_task_is_found_under_record_root(dataset):
+    """`--replay cloth record.root=R` replays R/cloth, where `modpack record ... record.root=R` wrote it."""
+    from modpack.cli.stages.deploy import compose_replay
+
+    cfg, plays = compose_replay("cloth", [f"record.root={dataset.parent}", "episodes=1"])
+    assert plays == [(str(dataset / "episode_000001"), 7)] and cfg.episodes == 1
+
+
 def _deploy(args, port, timeout=300):
     cmd = [*MODPACK, "deploy", "dashboard=false", f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=120", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=REPO)

@@ -79,7 +79,8 @@ def compose_replay(where: str, overrides: list[str]):
     if any(CHECKPOINT.match(o) for o in overrides):
         raise fail("--replay plays recorded episodes back instead of a policy: drop checkpoint=")
     try:
-        chosen = replay_plan.episodes_to_replay(where)
+        root = next((o.split("=", 1)[1] for o in overrides if o.startswith("record.root=")), None)
+        chosen = replay_plan.episodes_to_replay(where, root)  # a dataset's name: under record.root, as record wrote it
         recorded = replay_plan.recorded_config(chosen[0])
         cfg = load_config(overrides_for(recorded, overrides))
         replay_plan.adopt_recorded(cfg, recorded, overrides)
