@@ -92,7 +92,7 @@ def _rollout(root: Path):
 
 
 def _player_states(ep):
-    data = ep.read("deploy/player", ["recv", "phase", "holds", "reason"])
+    data = ep.read("deploy/player", ["t", "recv", "phase", "holds", "reason"])
     return data
 
 
@@ -121,7 +121,7 @@ def test_a_slow_policy_never_stalls_the_command_stream(ckpt, tmp_path, port):
     ep = _rollout(tmp_path)
     chunks = ep.read("deploy/chunk", ["recv", "inference_ms"])
     assert len(chunks["recv"]) >= 3 and np.all(chunks["inference_ms"] >= 1400)  # each chunk 1.5 s late
-    sent = ep.read(keys.command_stream("left_arm"), ["recv", "position"])
+    sent = ep.read(keys.command_stream("left_arm"), ["t", "recv", "position"])
     first, last = float(sent["recv"][0]), float(sent["recv"][-1])
     assert last - first > 4.0  # it ramped, played and held for seconds
     gaps = np.diff(sent["recv"])
@@ -131,11 +131,16 @@ def test_a_slow_policy_never_stalls_the_command_stream(ckpt, tmp_path, port):
     states = _player_states(ep)
     assert max(states["holds"]) >= 1  # a chunk ran out before the next came ...
     holds = 0
-    for k in range(len(states["phase"]) - 1):  # ... and while it held, the command stood still
+    # ... and while it held, the command stood still. Timed by the player's own stamps (`t`) of
+    # its states and commands, not by when the recorder received them: a loaded host once held
+    # the recorder's delivery of the commands back past the next state, and the commands of the
+    # ramp were taken for ones sent while holding.
+    sent_at = sent["t"]
+    for k in range(len(states["phase"]) - 1):
         if states["phase"][k] == "holding" and states["phase"][k + 1] != "holding":
-            start = max(float(states["recv"][j]) for j in range(k + 1) if states["phase"][j] != "holding") + 0.35
-            end = float(states["recv"][k + 1]) - 0.05
-            inside = (sent["recv"] > start) & (sent["recv"] < end)
+            start = max(float(states["t"][j]) for j in range(k + 1) if states["phase"][j] != "holding") + 0.35
+            end = float(states["t"][k + 1]) - 0.05
+            inside = (sent_at > start) & (sent_at < end)
             if inside.sum() > 5:
                 held = sent["position"][inside]
                 assert np.array_equal(held, np.repeat(held[:1], len(held), axis=0))

@@ -393,7 +393,9 @@ class EmulatorProcess:
         text = (self.proc.stderr.read() or "").strip().splitlines()
         return text[-1] if text else f"exit code {self.proc.returncode}"
 
-    def request(self, payload: dict, timeout: float = 5.0) -> dict:
+    def request(self, payload: dict, timeout: float = 30.0) -> dict:
+        """One control request (inject, state, set_pose: never a servo's own path) and its
+        reply; a loaded host held a busy emulator's reply past 5 s."""
         if self.proc.poll() is not None:
             raise EmulatorError(f"leader emulator exited: {self._stderr_tail()}")
         self.proc.stdin.write(json.dumps(payload) + "\n")
