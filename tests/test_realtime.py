@@ -102,10 +102,17 @@ def test_worker_makes_the_configured_requests_while_a_realtime_loop_runs(port):
     report = Supervisor(cfg, [ProcessSpec("probe", "tests.procs:RealtimeProbe")]).run(duration=1.5)
     assert report.ok, report.failures
     latency, slice_us, policy, _ = report.stats["probe"].status.split("in force ")[-1].split()
-    assert int(latency) == 7
     assert float(slice_us) == 300
     assert policy == "OTHER"
-    assert effective_latency_us() == before  # withdrawn when the loop ended
+    after = effective_latency_us()
+    # The PM QoS device is the whole machine's: a realtime loop of the other test worker, started
+    # meanwhile, holds 0 us, and the strictest holder is what is in force (a fresh-clone run
+    # once saw 0 here). That void trial says nothing of this worker's request; a missing request
+    # shows as the value from before (over 7 us), and is a failure.
+    if int(latency) < 7 or (after != before and after < 7):
+        pytest.skip(f"another process held a stricter wake-up latency during the run ({latency} us, then {after} us)")
+    assert int(latency) == 7
+    assert after == before  # withdrawn when the loop ended
 
 
 def _can_take_fifo() -> bool:
