@@ -223,3 +223,35 @@ def test_one_seeded_cloth_episode_through_the_stack_succeeds(tmp_path, hermetic_
     attrs = zarr.open_group(str(tmp_path / "cloth" / "episode_000001"), mode="r").attrs
     assert attrs["sim"]["seed"] == 1
     assert attrs["outcome"] == "success" and attrs["sim"]["success"] is True, dict(attrs)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)  # about 70 s alone
+def test_every_recorded_episode_begins_at_rest_at_home_not_with_the_last_ones_swing_back(tmp_path, hermetic_home):
+    """The reset puts the follower home while the leader arms are where the last episode left
+    them: the second episode must still begin with the robot at rest at home (it began with a
+    1.45 rad swing out and back before the expert waited for the episode and the recorder for
+    the follower, recording.reset_settle)."""
+    cameras = [f"robot.cameras.{c}.{k}={v}" for c in ("head", "left_wrist", "right_wrist")
+               for k, v in (("width", 96), ("height", 72))]
+    proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "record", *CFG, "modules=[arms,base,head]",
+                           "episodes=2", "duration=25", f"record.root={tmp_path}", "record.stop_on_success=false",
+                           "dashboard=false", "modules.arms.comm_retries=20", f"bus.listen=[tcp/127.0.0.1:{free_port()}]",
+                           "modules.base.host=127.0.0.1", f"modules.base.port={free_port()}", *cameras],
+                          capture_output=True, text=True, timeout=850)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    model = RobotModel(compose(CFG + ["modules=[arms,base,head]"]).robot)
+    first = zarr.open_group(str(tmp_path / "cloth" / "episode_000001"), mode="r")
+    second = zarr.open_group(str(tmp_path / "cloth" / "episode_000002"), mode="r")
+    left_at = max(float(np.max(np.abs(first[f"cmd/{g}/position"][-1] - model.groups[g].home)))
+                  for g in ("left_arm", "right_arm"))
+    assert left_at > 0.2, f"the first episode must end with an arm away from home ({left_at:.2f} rad) to test anything"
+    for g in ("left_arm", "right_arm", "neck"):
+        for kind in ("cmd", "state"):
+            t, q = second[f"{kind}/{g}/t"][:], second[f"{kind}/{g}/position"][:]
+            opening = q[t - t[0] < 2.0]
+            assert np.max(np.abs(opening - q[0])) < 0.03, f"{kind}/{g} moves in the episode's first 2 s"
+            assert np.max(np.abs(q[0] - model.groups[g].home)) < 0.1, f"{kind}/{g} begins {q[0]}, not home"
+    pose = second["state/base/pose"][:]
+    t = second["state/base/t"][:]
+    assert np.max(np.abs(pose[t - t[0] < 2.0] - pose[0])) < 0.01 and np.max(np.abs(pose[0])) < 0.1, pose[0]

@@ -14,6 +14,8 @@ stall_timeout: 0.5     # s, a silent stream is marked stalled; (0, 60]
 fsync: true            # flushed data reaches the disk before the next flush
 unattended_outcome: success   # outcome of episodes recorded with episodes=N
 settle_time: 1.0       # s, before the first unattended episode; [0, 60]
+reset_settle_tolerance: 0.05  # rad (m for the base), in sim an episode opens after a reset once the follower is this close to the commands; [0.001, 1]
+reset_settle_timeout: 20.0    # s the longest that wait lasts before the episode opens anyway; 0: no wait; [0, 600]
 close_timeout: 10.0    # s a closing writer may go without progress before the recorder gives up on it; (0, 600]
 stop_on_success: true  # in sim, an unattended episode ends once the task's success check holds success_hold s
 success_hold: 2.0      # s; [0, 60]

@@ -311,6 +311,12 @@ class Bus:
         self._subscribers.append(sub)
         return sub
 
+    def unsubscribe(self, sub: Subscriber) -> None:
+        """Stop receiving `sub`'s stream (a subscription needed only for a while)."""
+        sub.close()
+        if sub in self._subscribers:
+            self._subscribers.remove(sub)
+
     def subscriptions(self) -> list[Subscriber]:
         return list(self._subscribers)
 

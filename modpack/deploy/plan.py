@@ -126,5 +126,6 @@ def plan_deploy(cfg, checkpoint: str, replay: Sequence[tuple[str, int]] = ()) ->
     streams = recorded_streams(cfg) + [stream_spec(CHUNK_STREAM, ActionChunk), stream_spec(PLAYER_STREAM, PlayerState)]
     hold = float(cfg.deploy.settle_s) if cfg.deploy.stop_on_success else None
     specs += recorder_specs(cfg, streams, dataset=rollouts_name(cfg), sim_split="demo" if replay else "rollout",
-                            success_hold=hold, sim_seeds=[int(seed) for _, seed in replay])
+                            success_hold=hold, sim_seeds=[int(seed) for _, seed in replay],
+                            settle=False)  # the player ramps in from wherever the reset left the robot
     return specs

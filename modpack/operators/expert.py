@@ -10,7 +10,10 @@ with). The device emulators follow them: the leader-arm emulator's hand, the scr
 (WebXR websocket) and the scripted headset (gRPC). So every command still comes from the
 arms, base and head modules, through the bus and the bridge, as a person's would.
 
-Each new seed in `sim/state` (the recorder's reset between episodes) restarts the plan.
+Each new seed in `sim/state` (the recorder's reset between episodes) restarts the plan: the
+devices go back to the robot's home pose, where the reset put the follower. Under `modpack
+record` (option `episodes`) the task then waits for the episode to open (`record/episode`),
+as a person presses start once the leaders are back, so an episode begins at rest.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from modpack.bus import keys
 from modpack.bus.messages import BaseCommand, BaseState, JointCommand, JointState, PoseTarget, SimState
 from modpack.operators.expert_plan import Observation
 from modpack.robots.model import RobotModel
+from modpack.recording.messages import EPISODE_STREAM, EpisodeEvent
 from modpack.runtime.process import LoopProcess, import_target
 
 
@@ -46,9 +50,12 @@ class ExpertOperator(LoopProcess):
         self.seed: int | None = None
         self.objects: dict[str, np.ndarray] = {}
         self.report_seed: int | None = None
+        self.world_since = 0.0  # bridge stamp of the first report of the current world
         self.episodes = 0
         self.last_success = None
         self._phase = ""
+        self.await_episodes = bool(self.options.get("episodes"))  # the plan starts when an episode opens
+        self.episode_open = False
         self.sim_clock = (0.0, 0.0)  # (simulated time, monotonic stamp) of the last sim/state
         self._clock_mark = None
 
@@ -61,6 +68,11 @@ class ExpertOperator(LoopProcess):
         self.hand_pubs = {g: bus.publisher(keys.operator_hand_stream(g), JointCommand) for g in self.plan.arms}
         self.walk_pub = bus.publisher(keys.OPERATOR_WALK, BaseCommand)
         self.head_pub = bus.publisher(keys.OPERATOR_HEAD, PoseTarget)
+        if self.await_episodes:
+            bus.subscribe(EPISODE_STREAM, EpisodeEvent, self._on_episode)
+
+    def _on_episode(self, msg: EpisodeEvent) -> None:
+        self.episode_open = msg.action == "open"
 
     def _on_sim(self, msg: SimState) -> None:
         if not msg.task:
@@ -70,6 +82,8 @@ class ExpertOperator(LoopProcess):
         except ValueError:
             return
         self.objects = {k: np.asarray(v, float) for k, v in report.get("objects", {}).items()}
+        if int(msg.seed) != self.report_seed:
+            self.world_since = float(msg.stamp)  # states sent before this may be the last world's
         self.report_seed = int(msg.seed)
         self.sim_clock = (float(msg.sim_time), float(msg.stamp))
         self.last_success = report.get("success")
@@ -79,6 +93,9 @@ class ExpertOperator(LoopProcess):
             return None
         if any(s.latest is None for s in self.state_subs.values()):
             return None
+        if self.report_seed != self.seed and (self.base_sub.latest.stamp <= self.world_since or any(
+                s.latest.stamp <= self.world_since for s in self.state_subs.values())):
+            return None  # a new world: plan it from states read after its reset, not the last world's
         joints = {g: np.asarray(s.latest.position, float) for g, s in self.state_subs.items()}
         grippers = {g: float(s.latest.gripper[0]) if len(s.latest.gripper) else 0.0 for g, s in self.state_subs.items()}
         base = self.base_sub.latest
@@ -95,7 +112,9 @@ class ExpertOperator(LoopProcess):
         if obs.seed != self.seed:  # a new episode's world (or the first): plan it afresh
             self.seed = obs.seed
             self.episodes += 1
-            self.plan.start(obs)
+            self.plan.start(obs, hold=self.await_episodes)
+        if self.plan.holding and self.episode_open:
+            self.plan.release(obs)
         targets = self.plan.step(obs)
         if self.plan.phase != self._phase:
             self._phase = self.plan.phase

@@ -22,7 +22,7 @@ import pinocchio as pin
 from modpack.operators.ik import GroupIK
 from modpack.robots.model import RobotModel
 
-RETURN_TIME = 2.5  # s the hands take to bring the leaders back to the follower after a reset
+RETURN_TIME = 2.5  # s the hands (and the head) take to bring the devices back to the robot's home after a reset
 LOOK_AHEAD = 0.5  # s: the walking operator aims where the base will be this much later at its speed now (times walk_gain it must stay below 1: aiming at where a lagging base will be is derivative feedback through a delay, and a gain above 1 on it oscillates whatever the delay: 4 s made the yaw swing ±0.2 rad)
 WALK_MARGIN = (0.05, 0.12)  # m/s, rad/s the operator walks (turns) faster than the base moves at most
 TURN_FIRST = 0.05  # rad: with more yaw than this still to turn the operator turns in place
@@ -162,6 +162,7 @@ class ExpertPlan:
         self.index = 0
         self.step_started = 0.0
         self.waiting = False
+        self.holding = False  # start(hold=True) until release(): the devices go home and wait
         self.failed: str = ""  # why the plan gave up (IK failed, a condition timed out); "" while it goes on
         self.note: str = ""  # what a step's condition last found wanting (shown when it times out)
 
@@ -170,20 +171,38 @@ class ExpertPlan:
         raise NotImplementedError
 
     # -- the plan's run
-    def start(self, obs: Observation) -> None:
-        """A new episode: every channel where the devices are (the hands ease to the follower's
-        measured pose: the leader arms may still be where the last episode left them)."""
-        previous = getattr(self, "hand", None)
+    def start(self, obs: Observation, hold: bool = False) -> None:
+        """A new episode's world: every device goes back to the robot's home pose, where the
+        reset put the follower, as a person brings the leaders and turns the head back before
+        the next take (not at once: the leader arms may still be where the last episode left
+        them, and the follower obeys them). `hold`: the task's first step waits for `release`
+        (the recorder opens the episode once the follower is back with the devices, so no
+        recorded episode starts with the previous one's swing back)."""
+        previous = getattr(self, "hand", None)  # None: the run's first world, the devices where the robot is
+        home = {g: np.asarray(self.model.groups[g].home, float) for g in self.arms + [self.head_group]}
         self.hand = {g: Channel(obs.joints[g] if previous is None else previous[g].at(obs.now)) for g in self.arms}
-        for g in self.arms:  # a person brings the leaders to the follower's pose, not at once
-            self.hand[g].move(obs.now, obs.joints[g], RETURN_TIME if previous is not None else 0.0)
-        self.grip = {g: Channel([self.open_width(g)]) for g in self.arms}
+        self.grip = {g: Channel([self.open_width(g)] if previous is None else self.grip[g].at(obs.now)) for g in self.arms}
+        self.neck = Channel(obs.joints[self.head_group] if previous is None else self.neck.at(obs.now))
+        for channel, to in [(self.hand[g], home[g]) for g in self.arms] + [(self.neck, home[self.head_group])]:
+            channel.move(obs.now, to, RETURN_TIME if previous is not None else self.joint_time(channel, to))
+        for g in self.arms:
+            self.grip[g].move(obs.now, [self.open_width(g)], RETURN_TIME if previous is not None else 0.0)
         self.walk = Walker(obs.base, self.speeds.walk_gain, 2 * self.speeds.walk, 2 * self.speeds.turn)
-        self.neck = Channel(obs.joints[self.head_group])
         self.index, self.failed, self.waiting = 0, "", False
         self.step_started = obs.now
         self.episode_started = obs.now
-        self._begin(obs)
+        self.holding = hold
+        if not hold:
+            self._begin(obs)
+
+    def release(self, obs: Observation) -> bool:
+        """The episode is open: the task's first step begins once the devices are home (True
+        from then on)."""
+        if self.holding and not self.moving(obs.now):
+            self.holding = False
+            self.episode_started = obs.now
+            self._begin(obs)
+        return not self.holding
 
     def _begin(self, obs: Observation) -> None:
         self.step_started = obs.now
@@ -198,6 +217,8 @@ class ExpertPlan:
     def phase(self) -> str:
         if self.failed:
             return f"failed ({self.failed})"
+        if self.holding:
+            return "bringing the devices home, then waiting for the episode to open"
         return self.steps[self.index].name if self.index < len(self.steps) else "done"
 
     def moving(self, now: float) -> bool:
@@ -206,6 +227,8 @@ class ExpertPlan:
 
     def step(self, obs: Observation) -> Targets:
         now = obs.now
+        if self.holding:
+            return self.targets(now, obs.base, obs.base_velocity)
         while not self.failed and self.index < len(self.steps):
             s = self.steps[self.index]
             if s.until is None and self.moving(now):

@@ -74,11 +74,13 @@ def writer_assignment(streams: list[StreamSpec], camera_writers: int) -> dict[st
 
 def recorder_specs(cfg, streams: list[StreamSpec] | None = None, dataset: str | None = None,
                    sim_split: str = "demo", success_hold: float | None = None,
-                   sim_seeds: list[int] | None = None) -> list[ProcessSpec]:
+                   sim_seeds: list[int] | None = None, settle: bool = True) -> list[ProcessSpec]:
     """The writers, then the main recorder (started last: it opens the first episode only once
     every writer is listening). `dataset`: the dataset's name under record.root (default: the
     task's); `sim_split`, `success_hold`: see recording.sim_episodes.SimEpisodes; `sim_seeds`:
-    the seeds of the run's episodes in turn (default: each episode's number)."""
+    the seeds of the run's episodes in turn (default: each episode's number); `settle`: after a
+    reset, the episode waits for the follower to agree with the operator's commands
+    (recording.reset_settle; off where a policy's player ramps in itself)."""
     streams = recorded_streams(cfg) if streams is None else streams
     assignment = writer_assignment(streams, cfg.record.camera_writers)
     # an episode open at shutdown is closed first: each gets the recorder's patience and more,
@@ -92,5 +94,5 @@ def recorder_specs(cfg, streams: list[StreamSpec] | None = None, dataset: str | 
     specs.append(ProcessSpec("recorder", RECORDER_TARGET, {
         "writers": list(assignment), "streams": [s.name for s in streams],
         "sim_resets": SimEpisodes.wanted(cfg), "dataset": dataset, "sim_split": sim_split,
-        "success_hold": success_hold, "sim_seeds": list(sim_seeds or [])}, **stopping))
+        "success_hold": success_hold, "sim_seeds": list(sim_seeds or []), "settle": settle}, **stopping))
     return specs

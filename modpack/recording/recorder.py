@@ -21,6 +21,7 @@ from modpack.recording import layout
 from modpack.recording.messages import (CONTROL_STREAM, EPISODE_STREAM, STATUS_STREAM, WRITER_PREFIX,
                                         EpisodeEvent, RecordControl, RecorderStatus, WriterStatus)
 from modpack.recording.metadata import episode_metadata
+from modpack.recording.reset_settle import ResetSettle
 from modpack.recording.sim_episodes import SimEpisodes
 from modpack.runtime.process import FatalError, LoopProcess
 from modpack.bus.reports import to_json
@@ -90,7 +91,10 @@ class Recorder(LoopProcess):
         self.event_pub = bus.publisher(EPISODE_STREAM, EpisodeEvent)
         self.status_pub = bus.publisher(STATUS_STREAM, RecorderStatus)
         # a simulated task: seeded resets, success as outcome (the plan says whether the world has one)
-        self.sim = (SimEpisodes(bus, str(self.options.get("sim_split") or "demo"), self.options.get("success_hold"))
+        settle = (ResetSettle(bus, list(self.cfg.robot.groups), float(self.rcfg.reset_settle_tolerance),
+                              float(self.rcfg.reset_settle_timeout), base=self.cfg.robot.base is not None)
+                  if self.options.get("settle") else None)
+        self.sim = (SimEpisodes(bus, str(self.options.get("sim_split") or "demo"), self.options.get("success_hold"), settle)
                     if self.options.get("sim_resets") else None)
         self._ready_at = time.monotonic() + float(self.rcfg.settle_time)
 
@@ -178,7 +182,7 @@ class Recorder(LoopProcess):
             return
         self.episode = layout.next_episode_name(self.dataset)
         if self.sim is not None and not self.sim.ready(self._sim_seed()):
-            self.message = f"resetting the simulated world for {self.episode}"
+            self.message = self.sim.waiting_for(self.episode)
             self._start_when_ready = True  # tried again each tick until sim/state shows the new seed
             return
         try:
@@ -191,6 +195,8 @@ class Recorder(LoopProcess):
         layout.reserve_space(self.path)
         self.started = time.monotonic()
         self.state, self.outcome, self.stop_reason, self.message = "recording", None, "", ""
+        if self.sim is not None and self.sim.settle is not None and self.sim.settle.timed_out:
+            self.message = self.sim.settle.status()  # it opened anyway: say why it waited so long
         self._next_send = 0.0
         self._send_event()
 

@@ -4,7 +4,9 @@ an unattended episode's outcome is the task's own success check.
 Only where the follower accepts `sim/reset` (the MuJoCo follower) and a task is configured;
 a real robot is never reset from here. Before an episode opens, the recorder asks for a reset
 with the episode's number as the seed and waits until `sim/state` shows that seed, so no row
-of the episode comes from the previous one's world.
+of the episode comes from the previous one's world; under `modpack record` it then waits for
+the follower to agree with the operator's devices again (`reset_settle`), so no episode begins
+with a swing back from where the last one ended.
 """
 
 from __future__ import annotations
@@ -15,17 +17,23 @@ from typing import Optional
 
 from modpack.bus import keys
 from modpack.bus.messages import SimReset, SimState
+from modpack.recording.reset_settle import ResetSettle
 from modpack.runtime import registry
 
 RESET_RETRY = 1.0  # s between reset requests while sim/state does not show the new seed
 
 
 class SimEpisodes:
-    def __init__(self, bus, split: str = "demo", success_hold: Optional[float] = None):
+    def __init__(self, bus, split: str = "demo", success_hold: Optional[float] = None,
+                 settle: Optional[ResetSettle] = None):
         """`split`: the task's scenario table the seeds pick from (demo for recording, rollout
         for deploy's evaluation); `success_hold`: s the success check must hold for an
-        unattended episode to end on it (None: episodes run their full length)."""
+        unattended episode to end on it (None: episodes run their full length); `settle`: the
+        wait after a reset for the follower to agree with the operator (None: none, as where a
+        policy's player ramps in from wherever the robot is)."""
         self.split = split
+        self.settle = settle
+        self._settling: Optional[int] = None  # the seed whose settle wait is under way
         self.success_hold = success_hold
         self._success_since: Optional[float] = None
         self.reset_pub = bus.publisher(keys.SIM_RESET, SimReset)
@@ -57,15 +65,30 @@ class SimEpisodes:
                 pass
 
     def ready(self, seed: int) -> bool:
-        """True once the world shows episode `seed`; asks for it (again, now and then) until then."""
+        """True once the world shows episode `seed` (and the follower has settled, with `settle`);
+        asks for the reset (again, now and then) until the world shows it."""
+        now = time.monotonic()
         if self.seed_seen == seed and self.report is not None:
             self.pending = None
+            if self.settle is not None:
+                if self._settling != seed:
+                    self._settling = seed
+                    self.settle.begin(now)
+                if not self.settle.settled(now):
+                    return False
+                self.settle.finish()
+            self._settling = None
             return True
-        now = time.monotonic()
         if self.pending != seed or now - self._asked_at > RESET_RETRY:
             self.pending, self._asked_at = seed, now
             self.reset_pub.put(SimReset(seed=seed, split=self.split))
         return False
+
+    def waiting_for(self, episode: str) -> str:
+        """What an episode about to open waits for, for the live view."""
+        if self._settling is not None and self.settle is not None:
+            return f"{episode}: {self.settle.status()}"
+        return f"resetting the simulated world for {episode}"
 
     def succeeded(self, now: float) -> bool:
         """True once the success check has held for `success_hold` s (never without one)."""

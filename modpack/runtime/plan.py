@@ -50,9 +50,10 @@ def bridge_spec() -> ProcessSpec:
     return ProcessSpec("bridge", BRIDGE_TARGET, stop_wave=1)
 
 
-def plan_teleop(cfg) -> list[ProcessSpec]:
+def plan_teleop(cfg, episodes: bool = False) -> list[ProcessSpec]:
     """Bridge first (unless it runs on the robot), then modules, then the scripted operator
-    (the task's expert where `expert_plan` says so).
+    (the task's expert where `expert_plan` says so). `episodes`: a recorder runs beside them
+    (the expert starts each episode's task when the recorder opens it).
 
     Raises registry.UnknownName for a module that has a config but no registered class, and
     MissingDevice for the first device an enabled module cannot reach (a serial port or the
@@ -77,7 +78,7 @@ def plan_teleop(cfg) -> list[ProcessSpec]:
             options = {"expert": True} if name in expert_devices else {}
             specs.append(ProcessSpec(name, f"{cls.__module__}:{cls.__qualname__}", options))
     if plan:
-        specs.append(ProcessSpec("operator", EXPERT_OPERATOR_TARGET, {"plan": plan}))
+        specs.append(ProcessSpec("operator", EXPERT_OPERATOR_TARGET, {"plan": plan, "episodes": episodes}))
     elif cfg.operator.kind == "scripted":
         streams = list(cfg.robot.groups) + (["base"] if cfg.robot.base is not None else [])
         drive = [s for s in streams if s not in owned]

@@ -19,7 +19,7 @@ from modpack.recording.messages import CONTROL_STREAM, STATUS_STREAM, RecordCont
 from modpack.recording.plan import recorder_specs
 from modpack.robots.model import RobotModelError
 from modpack.runtime import dashboard, registry
-from modpack.runtime.plan import MissingDevice, plan_teleop
+from modpack.runtime.plan import MissingDevice, expert_plan, plan_teleop
 from modpack.runtime.registry import UnknownName
 from modpack.runtime.supervisor import Supervisor
 
@@ -121,9 +121,12 @@ def register(app: typer.Typer) -> None:
 
             RobotModel(cfg.robot)
             registry.followers.get(cfg.robot.bridge.backend)
-            specs = plan_teleop(cfg)
+            specs = plan_teleop(cfg, episodes=True)
             hold = float(cfg.record.success_hold) if cfg.record.stop_on_success else None
-            recording = recorder_specs(cfg, success_hold=hold)
+            # after a reset the episode waits for the follower to come to rest with the operator's
+            # devices: a person's or the expert's, never the sweeping scripted operator's (it never rests)
+            settle = cfg.operator.kind != "scripted" or expert_plan(cfg) is not None
+            recording = recorder_specs(cfg, success_hold=hold, settle=settle)
         except (UnknownName, RobotModelError, MissingDevice) as err:
             raise fail(str(err)) from None
         dataset = layout.dataset_dir(cfg.record.root, cfg.task.name)
