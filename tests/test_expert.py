@@ -7,6 +7,7 @@ the whole stack and checks the task's own success label."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -218,11 +219,12 @@ def test_one_seeded_cloth_episode_through_the_stack_succeeds(tmp_path, hermetic_
     proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "record", *CFG, "modules=[arms,base,head]",
                            "episodes=1", "duration=110", "task.max_episode_s=110", f"record.root={tmp_path}",
                            "dashboard=false", "modules.arms.comm_retries=20", f"bus.listen=[tcp/127.0.0.1:{free_port()}]", "modules.base.host=127.0.0.1", f"modules.base.port={free_port()}", *cameras],
-                          capture_output=True, text=True, timeout=850)
+                          capture_output=True, text=True, timeout=850, env={**os.environ, "MODPACK_EXPERT_LOG": "1"})
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     attrs = zarr.open_group(str(tmp_path / "cloth" / "episode_000001"), mode="r").attrs
     assert attrs["sim"]["seed"] == 1
-    assert attrs["outcome"] == "success" and attrs["sim"]["success"] is True, dict(attrs)
+    steps = "\n".join(line[:200] for line in proc.stderr.splitlines() if line.startswith("expert:"))
+    assert attrs["outcome"] == "success" and attrs["sim"]["success"] is True, f"{dict(attrs)}\n{steps}"
 
 
 @pytest.mark.slow

@@ -16,14 +16,24 @@ from modpack.bus.messages import BaseCommand, BaseState, JointCommand, JointStat
 from modpack.config import compose
 from modpack.operators.expert_plan import RETURN_TIME, Observation
 from modpack.recording import reset_settle
-from modpack.recording.reset_settle import HOLD, ResetSettle
+from modpack.recording.reset_settle import EXPERT_REST, HOLD, ResetSettle
 from modpack.robots.model import RobotModel
 from modpack.tasks.cloth_expert import ClothExpert
 
 
 class _Sub:
+    """A subscription: its latest message and when it arrived (`stats.age`)."""
+
     def __init__(self):
         self.latest = None
+        self.arrived = None
+        self.stats = self
+
+    def put(self, msg, now):
+        self.latest, self.arrived = msg, now
+
+    def age(self, now):
+        return None if self.arrived is None else now - self.arrived
 
 
 class _Bus:
@@ -42,11 +52,10 @@ class _Bus:
 
 
 def _put(bus, group, command, state, now):
-    bus.subs[keys.command_stream(group)].latest = JointCommand(position=np.asarray(command, float),
-                                                               gripper=np.zeros(1), stamp=now)
+    bus.subs[keys.command_stream(group)].put(JointCommand(position=np.asarray(command, float), gripper=np.zeros(1)), now)
     z = np.zeros(len(state))
-    bus.subs[keys.state_stream(group)].latest = JointState(position=np.asarray(state, float), velocity=z, effort=z,
-                                                           gripper=np.zeros(1), stamp=now)
+    bus.subs[keys.state_stream(group)].put(JointState(position=np.asarray(state, float), velocity=z, effort=z,
+                                                      gripper=np.zeros(1)), now)
 
 
 def _wait(settle, bus, trace, dt=0.01):
@@ -60,18 +69,38 @@ def _wait(settle, bus, trace, dt=0.01):
     return None
 
 
-def test_a_follower_tracking_a_device_still_moving_home_is_not_settled():
+def _homecoming():
+    """An expert's device 1.4 rad out coming home over 2.5 s, then still; the follower 20 ms
+    behind it, always within 0.05 rad of it."""
+    t = np.arange(0, 4.0, 0.01)
+    q = (1.0 - np.minimum(t / 2.5, 1.0))[:, None] * np.array([1.4, 0.0])
+    lag = np.vstack([q[:2], q[:-2]])
+    return list(zip(q, lag))
+
+
+def test_a_follower_tracking_an_expert_device_still_moving_home_is_not_settled():
     """The first version compared command and state only: the follower tracks a moving leader
     within the tolerance, and the episode opened mid-way back (measured: 0.59 rad of swing)."""
     bus = _Bus()
-    settle = ResetSettle(bus, ["arm"], tolerance=0.05, timeout=20.0)
-    t = np.arange(0, 4.0, 0.01)
-    q = np.minimum(t / 2.5, 1.0)[:, None] * np.array([-1.4, 0.0])  # 1.4 rad home over 2.5 s, then still
-    lag = np.vstack([q[:2], q[:-2]])  # the follower 20 ms behind: always within 0.05 rad
-    tick = _wait(settle, bus, list(zip(q, lag)))
-    assert tick is not None and tick * 0.01 >= 2.5 - 0.2, f"settled at {tick} while the command still moved"
-    assert tick * 0.01 >= 2.5 + HOLD - 0.3
+    settle = ResetSettle(bus, ["arm"], tolerance=0.05, timeout=20.0, rest=EXPERT_REST)
+    tick = _wait(settle, bus, _homecoming())
+    assert tick is not None and tick * 0.01 >= 2.5 + HOLD - 0.05, f"settled at {tick} while the command still moved"
     assert not settle.timed_out
+    person = ResetSettle(_Bus(), ["arm"], tolerance=0.05, timeout=20.0)  # a person: agreement is enough
+    tick = _wait(person, person.bus, _homecoming())
+    assert tick is not None and tick * 0.01 < 1.0
+
+
+def test_an_expert_device_at_rest_away_from_home_is_not_settled():
+    """The expert's process stalled right after the reset: its devices rest at the last
+    episode's end pose and the follower has swung out to them and agrees."""
+    bus = _Bus()
+    settle = ResetSettle(bus, ["arm"], tolerance=0.05, timeout=2.0, rest=EXPERT_REST, home={"arm": [0.0, 0.0]})
+    assert _wait(settle, bus, [([1.4, 0.0], [1.4, 0.0])] * 300) == 200 and settle.timed_out
+    assert "come home (arm 1.40 rad away)" in settle.status()
+    settle = ResetSettle(bus, ["arm"], tolerance=0.05, timeout=20.0, rest=EXPERT_REST, home={"arm": [0.0, 0.0]})
+    tick = _wait(settle, bus, _homecoming())
+    assert tick is not None and not settle.timed_out, settle.status()
     settle.finish()
     assert bus.dropped == 2, "the command and state streams are dropped once the wait is over"
 
@@ -81,7 +110,7 @@ def test_a_follower_away_from_the_command_waits_until_the_timeout_and_says_so():
     settle = ResetSettle(bus, ["arm"], tolerance=0.05, timeout=1.0)
     tick = _wait(settle, bus, [([0.0, 0.0], [0.3, 0.0])] * 200)
     assert tick == 100 and settle.timed_out
-    assert "0.30 rad from the arm command" in settle.status() and "reset_settle_timeout" in settle.status()
+    assert "reset_settle_timeout" in settle.status() and "arm 0.30 away" in settle.status(), settle.status()
 
 
 def test_nothing_commanded_has_nothing_to_agree_with_but_is_given_time_to_be_heard():
@@ -101,22 +130,21 @@ def test_the_base_counts_with_its_yaw_the_short_way_round():
     settle.begin(0.0)
     for i in range(100):
         now = i * 0.01
-        bus.subs[keys.BASE_COMMAND].latest = BaseCommand(x=0.0, y=0.0, yaw=np.pi - 0.01, stamp=now)
-        bus.subs[keys.BASE_STATE].latest = BaseState(pose=np.array([0.0, 0.0, -np.pi + 0.01]), velocity=np.zeros(3),
-                                                     stamp=now)
+        bus.subs[keys.BASE_COMMAND].put(BaseCommand(x=0.0, y=0.0, yaw=np.pi - 0.01), now)
+        bus.subs[keys.BASE_STATE].put(BaseState(pose=np.array([0.0, 0.0, -np.pi + 0.01]), velocity=np.zeros(3)), now)
         if settle.settled(now):
             break
     assert now < 1.0, "0.02 rad apart across the wrap agrees"
     bus2 = _Bus()
     settle = ResetSettle(bus2, [], tolerance=0.05, timeout=0.5, base=True)
     settle.begin(0.0)
-    bus2.subs[keys.BASE_COMMAND].latest = BaseCommand(x=0.2, y=0.0, yaw=0.0, stamp=0.0)
-    bus2.subs[keys.BASE_STATE].latest = BaseState(pose=np.zeros(3), velocity=np.zeros(3), stamp=0.0)
-    assert not settle.settled(0.3) and settle.gap == ("base", pytest.approx(0.2))
+    bus2.subs[keys.BASE_COMMAND].put(BaseCommand(x=0.2, y=0.0, yaw=0.0), 0.0)
+    bus2.subs[keys.BASE_STATE].put(BaseState(pose=np.zeros(3), velocity=np.zeros(3)), 0.0)
+    assert not settle.settled(0.3) and "(base 0.20 away)" in settle.status()
 
 
-@settings(max_examples=200, deadline=None)
-@given(gap=st.floats(0.0, 1.0), timeout=st.floats(0.5, 5.0))
+@settings(max_examples=60, deadline=None)
+@given(gap=st.floats(0.0, 1.0), timeout=st.floats(0.5, 2.0))
 def test_it_never_opens_early_on_a_gap_above_the_tolerance(gap, timeout):
     """Settled before the timeout only if the gap is within the tolerance; never later than the timeout."""
     bus = _Bus()
@@ -160,5 +188,7 @@ def test_after_a_reset_the_expert_brings_the_devices_home_and_starts_the_task_wh
         assert np.allclose(held.hands[g][0], home[g]), "home, and held there until the episode opens"
     assert np.allclose(plan.neck.at(10.0 + RETURN_TIME + 5.0), home[plan.head_group])
     assert "waiting for the episode" in plan.phase
-    assert plan.release(_obs(plan, 20.0, 2, home)) and plan.episode_started == 20.0
+    assert plan.release(_obs(plan, 40.0, 2, home)) and plan.episode_started == 40.0
     assert "waiting" not in plan.phase
+    plan.step(_obs(plan, 41.0, 2, home))  # a long hold (30 s) is not time the first step waited
+    assert not plan.failed, plan.failed

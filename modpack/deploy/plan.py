@@ -127,5 +127,5 @@ def plan_deploy(cfg, checkpoint: str, replay: Sequence[tuple[str, int]] = ()) ->
     hold = float(cfg.deploy.settle_s) if cfg.deploy.stop_on_success else None
     specs += recorder_specs(cfg, streams, dataset=rollouts_name(cfg), sim_split="demo" if replay else "rollout",
                             success_hold=hold, sim_seeds=[int(seed) for _, seed in replay],
-                            settle=False)  # the player ramps in from wherever the reset left the robot
+                            settle=None)  # the player ramps in from wherever the reset left the robot
     return specs

@@ -89,12 +89,14 @@ class ExpertOperator(LoopProcess):
         self.last_success = report.get("success")
 
     def _observe(self, now: float) -> Observation | None:
-        if self.report_seed is None or self.base_sub.latest is None:
+        # read once: _on_sim runs on the bus's thread (it writes world_since before report_seed)
+        seed, since, objects = self.report_seed, self.world_since, self.objects
+        if seed is None or self.base_sub.latest is None:
             return None
         if any(s.latest is None for s in self.state_subs.values()):
             return None
-        if self.report_seed != self.seed and (self.base_sub.latest.stamp <= self.world_since or any(
-                s.latest.stamp <= self.world_since for s in self.state_subs.values())):
+        if seed != self.seed and (self.base_sub.latest.stamp <= since or any(
+                s.latest.stamp <= since for s in self.state_subs.values())):
             return None  # a new world: plan it from states read after its reset, not the last world's
         joints = {g: np.asarray(s.latest.position, float) for g, s in self.state_subs.items()}
         grippers = {g: float(s.latest.gripper[0]) if len(s.latest.gripper) else 0.0 for g, s in self.state_subs.items()}
@@ -102,7 +104,7 @@ class ExpertOperator(LoopProcess):
         pose, v = np.asarray(base.pose, float).copy(), np.asarray(base.velocity, float)
         c, s = np.cos(pose[2]), np.sin(pose[2])
         velocity = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])  # base frame -> odometry frame
-        return Observation(now=now, seed=self.report_seed, objects=dict(self.objects), joints=joints,
+        return Observation(now=now, seed=seed, objects=dict(objects), joints=joints,
                            grippers=grippers, base=pose, base_velocity=velocity)
 
     def step(self, now: float) -> None:
@@ -112,6 +114,7 @@ class ExpertOperator(LoopProcess):
         if obs.seed != self.seed:  # a new episode's world (or the first): plan it afresh
             self.seed = obs.seed
             self.episodes += 1
+            self.episode_open = False  # the last episode's (its close may have been lost): wait for this one's open
             self.plan.start(obs, hold=self.await_episodes)
         if self.plan.holding and self.episode_open:
             self.plan.release(obs)

@@ -22,7 +22,7 @@ import pinocchio as pin
 from modpack.operators.ik import GroupIK
 from modpack.robots.model import RobotModel
 
-RETURN_TIME = 2.5  # s the hands (and the head) take to bring the devices back to the robot's home after a reset
+RETURN_TIME = 2.5  # s the longest the hands (and the head) take to bring the devices back to the robot's home after a reset
 LOOK_AHEAD = 0.5  # s: the walking operator aims where the base will be this much later at its speed now (times walk_gain it must stay below 1: aiming at where a lagging base will be is derivative feedback through a delay, and a gain above 1 on it oscillates whatever the delay: 4 s made the yaw swing ±0.2 rad)
 WALK_MARGIN = (0.05, 0.12)  # m/s, rad/s the operator walks (turns) faster than the base moves at most
 TURN_FIRST = 0.05  # rad: with more yaw than this still to turn the operator turns in place
@@ -184,9 +184,10 @@ class ExpertPlan:
         self.grip = {g: Channel([self.open_width(g)] if previous is None else self.grip[g].at(obs.now)) for g in self.arms}
         self.neck = Channel(obs.joints[self.head_group] if previous is None else self.neck.at(obs.now))
         for channel, to in [(self.hand[g], home[g]) for g in self.arms] + [(self.neck, home[self.head_group])]:
-            channel.move(obs.now, to, RETURN_TIME if previous is not None else self.joint_time(channel, to))
+            channel.move(obs.now, to, min(RETURN_TIME, self.joint_time(channel, to)))
         for g in self.arms:
-            self.grip[g].move(obs.now, [self.open_width(g)], RETURN_TIME if previous is not None else 0.0)
+            opening = abs(self.open_width(g) - float(self.grip[g].end[0]))
+            self.grip[g].move(obs.now, [self.open_width(g)], max(self.speeds.least, opening / self.speeds.gripper) if opening else 0.0)
         self.walk = Walker(obs.base, self.speeds.walk_gain, 2 * self.speeds.walk, 2 * self.speeds.turn)
         self.index, self.failed, self.waiting = 0, "", False
         self.step_started = obs.now
@@ -245,7 +246,8 @@ class ExpertPlan:
 
     def _moves_time(self) -> float:
         channels = list(self.hand.values()) + list(self.grip.values()) + [self.neck]
-        return max(c.t0 + c.duration for c in channels) - self.step_started
+        # (moves that ended before the step began, as the return home before a held start, count 0)
+        return max(0.0, max(c.t0 + c.duration for c in channels) - self.step_started)
 
     def targets(self, now: float, base: Optional[np.ndarray] = None, velocity: Optional[np.ndarray] = None) -> Targets:
         hands = {g: (self.hand[g].at(now), float(self.grip[g].at(now)[0])) for g in self.arms}

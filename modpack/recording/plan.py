@@ -74,13 +74,14 @@ def writer_assignment(streams: list[StreamSpec], camera_writers: int) -> dict[st
 
 def recorder_specs(cfg, streams: list[StreamSpec] | None = None, dataset: str | None = None,
                    sim_split: str = "demo", success_hold: float | None = None,
-                   sim_seeds: list[int] | None = None, settle: bool = True) -> list[ProcessSpec]:
+                   sim_seeds: list[int] | None = None, settle: str | None = None) -> list[ProcessSpec]:
     """The writers, then the main recorder (started last: it opens the first episode only once
     every writer is listening). `dataset`: the dataset's name under record.root (default: the
     task's); `sim_split`, `success_hold`: see recording.sim_episodes.SimEpisodes; `sim_seeds`:
     the seeds of the run's episodes in turn (default: each episode's number); `settle`: after a
-    reset, the episode waits for the follower to agree with the operator's commands
-    (recording.reset_settle; off where a policy's player ramps in itself)."""
+    reset, the episode waits for the follower to agree with the operator's commands ("agree"),
+    and with the commands at rest too ("rest": the expert), or not at all (None, the default:
+    where a policy's player ramps in itself, or nothing resets); see recording.reset_settle."""
     streams = recorded_streams(cfg) if streams is None else streams
     assignment = writer_assignment(streams, cfg.record.camera_writers)
     # an episode open at shutdown is closed first: each gets the recorder's patience and more,

@@ -82,6 +82,8 @@ class SimEpisodes:
         if self.pending != seed or now - self._asked_at > RESET_RETRY:
             self.pending, self._asked_at = seed, now
             self.reset_pub.put(SimReset(seed=seed, split=self.split))
+            if self.settle is not None:
+                self.settle.listen()  # heard by the time the world shows the reset
         return False
 
     def waiting_for(self, episode: str) -> str:

@@ -123,9 +123,9 @@ def register(app: typer.Typer) -> None:
             registry.followers.get(cfg.robot.bridge.backend)
             specs = plan_teleop(cfg, episodes=True)
             hold = float(cfg.record.success_hold) if cfg.record.stop_on_success else None
-            # after a reset the episode waits for the follower to come to rest with the operator's
-            # devices: a person's or the expert's, never the sweeping scripted operator's (it never rests)
-            settle = cfg.operator.kind != "scripted" or expert_plan(cfg) is not None
+            # after a reset the episode waits for the follower to agree with the operator's devices
+            # (the expert's at rest too); not for the sweeping scripted operator (it never rests)
+            settle = "rest" if expert_plan(cfg) is not None else None if cfg.operator.kind == "scripted" else "agree"
             recording = recorder_specs(cfg, success_hold=hold, settle=settle)
         except (UnknownName, RobotModelError, MissingDevice) as err:
             raise fail(str(err)) from None
