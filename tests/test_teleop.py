@@ -190,7 +190,8 @@ def test_remote_bridge_over_explicit_endpoint(port):
         # teleop starts once the bridge runs (it publishes the follower's state)
         assert wait_for_stream("arx5", port, "state/left_arm", JointState), "the bridge never published"
         proc = subprocess.run(
-            [sys.executable, "-m", "modpack.cli.main", "teleop", "robot=arx5", "operator=scripted", "duration=3",
+            # 6 s: a loaded host's start-up ate 2 of a 3 s run (98 states received, make test-loaded run 3)
+            [sys.executable, "-m", "modpack.cli.main", "teleop", "robot=arx5", "operator=scripted", "duration=6",
              "robot.bridge.remote=true", "bus.listen=[tcp/127.0.0.1:0]", f"bus.connect=[tcp/127.0.0.1:{port}]"],
             capture_output=True, text=True, timeout=120,
         )
@@ -199,7 +200,7 @@ def test_remote_bridge_over_explicit_endpoint(port):
         state_rows = [line for line in proc.stdout.splitlines() if "state/left_arm " in line and "operator" in line]
         assert state_rows, proc.stdout
         received = int(state_rows[0].split("│")[5])
-        assert received > 100
+        assert received > 100, state_rows[0]  # more than 1 s of the bridge's 100 Hz state: a stream, not a message
     finally:
         bridge.send_signal(2)
         out, _ = bridge.communicate(timeout=30)
