@@ -170,6 +170,20 @@ def _obs(plan, now, seed, joints):
                        joints, {g: 0.044 for g in plan.arms}, np.zeros(3), np.zeros(3))
 
 
+def test_from_config_waits_on_every_group_and_the_base_and_asks_the_expert_for_rest_near_home():
+    cfg = compose(["robot=arx5", "modules=[arms,base,head]", "task=cloth"])
+    expert = ResetSettle.from_config(_Bus(), cfg, "rest")
+    person = ResetSettle.from_config(_Bus(), cfg, "agree")
+    for settle in (expert, person):
+        assert settle.groups == list(cfg.robot.groups) and settle.base
+        assert settle.tolerance == cfg.record.reset_settle_tolerance and settle.timeout == cfg.record.reset_settle_timeout
+    assert expert.rest == EXPERT_REST and person.rest is None
+    assert set(expert.home) == set(cfg.robot.groups) and person.home == {}
+    assert np.allclose(expert.home["left_arm"], list(cfg.robot.groups.left_arm.home))
+    with pytest.raises(ValueError, match="'agree' or 'rest'"):
+        ResetSettle.from_config(_Bus(), cfg, "still")
+
+
 def test_after_a_reset_the_expert_brings_the_devices_home_and_starts_the_task_when_the_episode_opens(plan):
     model = plan.model
     home = {g: model.groups[g].home.copy() for g in model.groups}

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from modpack.angles import wrap
 from modpack.bridge.freshness import CommandFreshness
 from modpack.bus.messages import BaseCommand, JointCommand
 from modpack.robots.model import JointGroup
@@ -44,10 +45,6 @@ class GateCounters:
 class _Target:
     value: np.ndarray
     arrival: float
-
-
-def _wrap(angle: np.ndarray | float) -> np.ndarray | float:
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 def stopping_point(position: np.ndarray, velocity: np.ndarray, max_acceleration: np.ndarray) -> np.ndarray:
@@ -183,7 +180,7 @@ class BaseCommandGate:
         if distance > self.max_distance:
             target[:2] = pose[:2] + offset * (self.max_distance / distance)
             self.counters.clamped += 1
-        target[2] = _wrap(target[2])
+        target[2] = wrap(target[2])
         self._target = _Target(target, now)
         self.counters.accepted += 1
         return True
@@ -199,7 +196,7 @@ class BaseCommandGate:
         else:
             self.holding = False
         error = target.value - previous
-        error[2] = _wrap(error[2])
+        error[2] = wrap(error[2])
         new = self.limiter.step(previous, error, dt)
         # The planar speed limit is on the norm of (vx, vy), not per axis.
         v = self.limiter.velocity
@@ -210,7 +207,7 @@ class BaseCommandGate:
         # At most max_lead of maximum speed from the measured pose: planar by the norm (a
         # per-axis clip let a lagging base get sqrt(2) times the bound on a diagonal), yaw on its own.
         step = new - measured
-        step[2] = _wrap(step[2])
+        step[2] = wrap(step[2])
         planar = float(np.hypot(step[0], step[1]))
         lead = self.vmax * self.max_lead
         if planar > lead[0]:
@@ -218,9 +215,9 @@ class BaseCommandGate:
         step[2] = float(np.clip(step[2], -lead[2], lead[2]))
         new = measured + step
         moved = new - previous
-        moved[2] = _wrap(moved[2])
+        moved[2] = wrap(moved[2])
         self.limiter.velocity = moved / dt  # what was actually commanded (a hold stops from it)
-        new[2] = _wrap(new[2])
+        new[2] = wrap(new[2])
         return new
 
     def state(self) -> str:

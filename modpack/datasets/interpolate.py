@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from modpack.angles import wrap
 from modpack.datasets import sync
 
 
@@ -95,10 +96,6 @@ def interpolate(representation: str, times: np.ndarray, values: np.ndarray, quer
 
 
 # -- the base action, relative to the base -----------------------------------------------
-def wrap(angle: np.ndarray) -> np.ndarray:
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
-
-
 def relative_se2(target: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Targets (N x 3: x, y, yaw in the odometry frame) in the frame of one base pose."""
     target, ref = np.asarray(target, float), np.asarray(reference, float)

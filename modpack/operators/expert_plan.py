@@ -19,6 +19,7 @@ from typing import Callable, ClassVar, Optional
 import numpy as np
 import pinocchio as pin
 
+from modpack.angles import wrap
 from modpack.operators.ik import GroupIK
 from modpack.robots.model import RobotModel
 
@@ -27,10 +28,6 @@ LOOK_AHEAD = 0.5  # s: the walking operator aims where the base will be this muc
 WALK_MARGIN = (0.05, 0.12)  # m/s, rad/s the operator walks (turns) faster than the base moves at most
 TURN_FIRST = 0.05  # rad: with more yaw than this still to turn the operator turns in place
 TURN_RATE_AT_REST = 0.03  # rad/s: the base turning faster than this is still turning
-
-
-def wrap(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclass

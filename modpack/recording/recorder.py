@@ -21,7 +21,7 @@ from modpack.recording import layout
 from modpack.recording.messages import (CONTROL_STREAM, EPISODE_STREAM, STATUS_STREAM, WRITER_PREFIX,
                                         EpisodeEvent, RecordControl, RecorderStatus, WriterStatus)
 from modpack.recording.metadata import episode_metadata
-from modpack.recording.reset_settle import EXPERT_REST, ResetSettle
+from modpack.recording.reset_settle import ResetSettle
 from modpack.recording.sim_episodes import SimEpisodes
 from modpack.runtime.process import FatalError, LoopProcess
 from modpack.bus.reports import to_json
@@ -92,12 +92,7 @@ class Recorder(LoopProcess):
         self.status_pub = bus.publisher(STATUS_STREAM, RecorderStatus)
         # a simulated task: seeded resets, success as outcome (the plan says whether the world has one)
         settle = self.options.get("settle")  # None | "agree" (a person) | "rest" (the expert: at rest too)
-        settle = (ResetSettle(bus, list(self.cfg.robot.groups), float(self.rcfg.reset_settle_tolerance),
-                              float(self.rcfg.reset_settle_timeout), base=self.cfg.robot.base is not None,
-                              rest=EXPERT_REST if settle == "rest" else None,
-                              home={g: [float(v) for v in gc.home] for g, gc in self.cfg.robot.groups.items()}
-                              if settle == "rest" else None)
-                  if settle else None)
+        settle = ResetSettle.from_config(bus, self.cfg, settle) if settle else None
         self.sim = (SimEpisodes(bus, str(self.options.get("sim_split") or "demo"), self.options.get("success_hold"), settle)
                     if self.options.get("sim_resets") else None)
         self._ready_at = time.monotonic() + float(self.rcfg.settle_time)

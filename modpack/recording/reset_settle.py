@@ -27,6 +27,7 @@ from typing import Optional
 
 import numpy as np
 
+from modpack.angles import wrap
 from modpack.bus import keys
 from modpack.bus.messages import BaseCommand, BaseState, JointCommand, JointState
 
@@ -46,7 +47,7 @@ def _vector(msg) -> np.ndarray:
 def _gap(command, a: np.ndarray, b: np.ndarray) -> float:
     d = a - b
     if isinstance(command, BaseCommand):
-        d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi  # yaw: the short way round
+        d[2] = wrap(d[2])  # yaw: the short way round
     gap = float(np.max(np.abs(d))) if d.size else 0.0
     return gap if np.isfinite(gap) else float("inf")
 
@@ -71,6 +72,18 @@ class ResetSettle:
         self.timed_out = False
         self.heard: dict[str, tuple] = {}  # each commanded group: (its latest command message, its vector)
         self.rest_at: dict[str, np.ndarray] = {}  # the commands when the agreement began
+
+    @classmethod
+    def from_config(cls, bus, cfg, mode: str) -> "ResetSettle":
+        """The wait for a composed config's robot (every joint group, and the base if it has one):
+        `mode` "agree" (a person: agreement is enough) or "rest" (the expert: its commands must
+        also be at rest, near the robot's home)."""
+        if mode not in ("agree", "rest"):
+            raise ValueError(f"reset settle mode must be 'agree' or 'rest', not {mode!r}")
+        rcfg, expert = cfg.record, mode == "rest"
+        return cls(bus, list(cfg.robot.groups), float(rcfg.reset_settle_tolerance), float(rcfg.reset_settle_timeout),
+                   base=cfg.robot.base is not None, rest=EXPERT_REST if expert else None,
+                   home={g: [float(v) for v in gc.home] for g, gc in cfg.robot.groups.items()} if expert else None)
 
     def listen(self) -> None:
         """Subscribe to the command and state streams (when the reset is asked for, so they are

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from modpack.angles import wrap
 from modpack.operators.expert_plan import ExpertPlan, Observation, Step
 from modpack.operators.ik import IKError
 
@@ -49,10 +50,6 @@ def tool_down(yaw: float) -> np.ndarray:
 def yaw_of(quat_wxyz) -> float:
     w, x, y, z = quat_wxyz
     return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
-
-
-def wrap(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
 
 
 class ClothExpert(ExpertPlan):

@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from modpack.angles import wrap
+
 #: Change of basis A from the WebXR convention (+x right, +y up, +z back) to the robot
 #: convention (+x forward, +y left, +z up): robot x = -xr z, robot y = -xr x, robot z = xr y.
 A = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -74,10 +76,6 @@ def heading(R: Rotation) -> float:
 
 def yaw_rotation(yaw: float) -> Rotation:
     return Rotation.from_euler("z", float(yaw))
-
-
-def wrap(angle: float) -> float:
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
 
 
 # --------------------------------------------------------------------------- forward chain

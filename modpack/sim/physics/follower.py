@@ -15,6 +15,7 @@ import time
 import mujoco
 import numpy as np
 
+from modpack.angles import wrap
 from modpack.bridge.follower import Follower, FollowerState, GroupState
 from modpack.bus import keys
 from modpack.bus.messages import SimReset, SimState
@@ -25,10 +26,6 @@ RENDERER_TARGET = "modpack.sim.physics.renderer:CameraRenderer"
 STATE_RATE_FACTOR = 2.0  # sim/state is published at this multiple of the fastest camera's rate
 TASK_REPORT_PERIOD = 0.1  # s between task reports (success, object poses) inside sim/state; "" in between
 MAX_CATCH_UP = 10  # physics steps one tick may take to catch up with the wall clock after a late tick
-
-
-def wrap(angle: float) -> float:
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
 
 
 def build_task(task_cfg):
