@@ -75,6 +75,46 @@ def back_at_start(poses: list, since: float, within: float = 0.01) -> bool:
     return len(after) > 1 and float(np.linalg.norm(after[-1][:2] - after[0][:2])) < within
 
 
+STARVED = 0.5  # the bridge below this fraction of its rate: the host starved the trial
+
+
+def walk_the_square(overrides: list, port: int, plan: dict, driving_timeout: float = 60.0) -> dict:
+    """One teleop run in which the scripted operator walks the square; returns what the bus saw."""
+    poses, teleop = [], []
+    settings = BusSettings(robot="arx5", listen=[f"tcp/127.0.0.1:{port}"])
+    with Bus(settings, "recorder") as bus:
+        bus.subscribe("state/base", BaseState, lambda m: poses.append((time.monotonic(), np.array(m.pose))))
+        bus.subscribe(TELEOP_STREAM, BaseTeleop,
+                      lambda m: teleop.append((time.monotonic(), m.state, m.references, m.pose_age)))
+        run = subprocess.Popen([sys.executable, "-m", "modpack.cli.main", "teleop", *overrides],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            deadline = time.monotonic() + driving_timeout
+            driving = None
+            while driving is None and time.monotonic() < deadline and run.poll() is None:
+                time.sleep(0.05)
+                driving = next((t for t, s, *_ in list(teleop) if s == "driving"), None)
+            assert driving is not None, "the scripted phone never drove the base"
+            # the walk's fourth side is done at driving + last_side_done; a base in slow motion
+            # (an overloaded bridge) gets back to the start later: wait for it, 30 s at most
+            nominal_end = driving + plan["last_side_done"] + 1.0
+            while time.monotonic() < nominal_end + 30.0 and run.poll() is None:
+                if time.monotonic() >= nominal_end and back_at_start(poses, driving):
+                    break
+                time.sleep(0.1)
+        finally:
+            run.send_signal(signal.SIGINT)
+            out, _ = run.communicate(timeout=60)
+    bridge_row = next((line for line in out.splitlines() if "│ bridge" in line), "")
+    bridge = " ".join(bridge_row.split("│")[1:3])
+    try:
+        bridge_hz = float(bridge.split()[-1])
+    except (IndexError, ValueError):
+        bridge_hz = float("nan")
+    return dict(out=out, returncode=run.returncode, poses=poses, teleop=teleop, driving=driving,
+                bridge_hz=bridge_hz)
+
+
 def test_teleop_scripted_base_follows_the_operators_square_within_2_cm(calibrated, port):
     proc, path, state, _ = calibrated
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -94,34 +134,25 @@ def test_teleop_scripted_base_follows_the_operators_square_within_2_cm(calibrate
     spec = scripted_phone.build_spec(cfg, load_geometry(cfg.modules.base).geometry, "", "", "", "walk")
     walk = scripted_phone.make_walk(spec)
     fourth_side = [i for i, seg in enumerate(walk.segments) if seg.kind == "walk"][3]
-    last_side_done = float(walk.starts[fourth_side + 1])  # the fourth side ends here (then a last turn)
+    # the fourth side ends here (then a last turn)
+    plan = dict(last_side_done=float(walk.starts[fourth_side + 1]))
 
-    poses, teleop = [], []
-    settings = BusSettings(robot="arx5", listen=[f"tcp/127.0.0.1:{port}"])
-    with Bus(settings, "recorder") as bus:
-        bus.subscribe("state/base", BaseState, lambda m: poses.append((time.monotonic(), np.array(m.pose))))
-        bus.subscribe(TELEOP_STREAM, BaseTeleop,
-                      lambda m: teleop.append((time.monotonic(), m.state, m.references, m.pose_age)))
-        run = subprocess.Popen([sys.executable, "-m", "modpack.cli.main", "teleop", *overrides],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        try:
-            deadline = time.monotonic() + 60
-            driving = None
-            while driving is None and time.monotonic() < deadline and run.poll() is None:
-                time.sleep(0.05)
-                driving = next((t for t, s, *_ in list(teleop) if s == "driving"), None)
-            assert driving is not None, "the scripted phone never drove the base"
-            # the walk's fourth side is done at driving + last_side_done; a base in slow motion
-            # (an overloaded bridge) gets back to the start later: wait for it, 30 s at most
-            nominal_end = driving + last_side_done + 1.0
-            while time.monotonic() < nominal_end + 30.0 and run.poll() is None:
-                if time.monotonic() >= nominal_end and back_at_start(poses, driving):
-                    break
-                time.sleep(0.1)
-        finally:
-            run.send_signal(signal.SIGINT)
-            out, _ = run.communicate(timeout=60)
-    assert run.returncode == 0, out
+    # A trial in which the bridge, whose loop does nothing but tick, ran below half its rate
+    # (33.7 Hz of 500 once, in a fresh-clone run on a host busy with other work) says nothing
+    # about the base module: its poses then go stale and every stale hold re-references, by
+    # design. Such a trial is void and is run again, twice at most; it is never judged.
+    nominal_hz = float(cfg.robot.bridge.rate_hz)
+    for trial in range(3):
+        run = walk_the_square(overrides, port, plan)
+        assert run["returncode"] == 0, run["out"]
+        if not run["bridge_hz"] < STARVED * nominal_hz:
+            break
+        print(f"\ntrial {trial + 1}: the bridge ran at {run['bridge_hz']:.1f} Hz of {nominal_hz:.0f} "
+              "(the host starved it): a void trial, run again")
+    else:
+        pytest.skip(f"the host starved the bridge in 3 trials of 3 (last {run['bridge_hz']:.1f} Hz of "
+                    f"{nominal_hz:.0f} Hz): nothing was measured")
+    out, poses, teleop, driving = run["out"], run["poses"], run["teleop"], run["driving"]
     assert "stopped: Ctrl-C" in out and "FAILED" not in out
 
     path_xy = np.array([p[:2] for t, p in poses if t >= driving])
@@ -129,9 +160,8 @@ def test_teleop_scripted_base_follows_the_operators_square_within_2_cm(calibrate
     square = walks.square_corners(start, spec["side"])
     error = walks.distance_to_polyline(path_xy, square)
     during = [(s, r, a) for t, s, r, a in teleop if t >= driving]
-    bridge = " ".join(next((line for line in out.splitlines() if "│ bridge" in line), "").split("│")[1:3])
     diagnosis = (f"references {max(r for _, r, _ in during)}, states {sorted({s for s, _, _ in during})}, "
-                 f"max pose age {max(a for _, _, a in during):.3f} s, bridge Hz {bridge.split()[-1:]}")
+                 f"max pose age {max(a for _, _, a in during):.3f} s, bridge Hz {run['bridge_hz']:.1f}")
     print(f"\nteleop: base path vs operator square: max {error.max() * 1000:.2f} mm, "
           f"mean {error.mean() * 1000:.2f} mm over {len(error)} poses; {diagnosis}")
     assert error.max() < 0.02, f"base path off the operator's square by {error.max() * 100:.1f} cm; {diagnosis}"
