@@ -24,9 +24,10 @@ DT = 1.0 / 500.0
 class Harness:
     """A Bridge with a simulated follower, stepped with a synthetic clock."""
 
-    def __init__(self, robot: str, backend: str, start: float = 1000.0):
+    def __init__(self, robot: str, backend: str, start: float = 1000.0, task: str | None = None):
+        # no task (the default): an empty world, no counter in the arms' way
         self.cfg = compose([f"robot={robot}", "bus.command_timeout=0.1", f"robot.bridge.backend={backend}",
-                            "~task"])  # no task: an empty world, no counter in the arms' way
+                            "~task" if task is None else f"task={task}"])
         self.bus = Bus(BusSettings(robot="safety", listen=[f"tcp/127.0.0.1:{free_port()}"]), "bridge-test")
         self.bridge = Bridge(self.cfg, self.bus, "bridge")
         # The bridge reads (at set-up) on this clock too: on the wall clock, MuJoCo's time was

@@ -100,8 +100,10 @@ class Bridge(LoopProcess):
     def step(self, now: float) -> None:
         while self._requests:
             key, msg = self._requests.pop(0)
-            if self.follower.handle(key, msg):
+            if self.follower.handle(key, msg):  # the follower's world moved (a simulated reset)
                 self._start_from_measured()
+                for gate in [*self.gates.values(), *([self.base_gate] if self.base_gate else [])]:
+                    gate.forget_targets()
         state = self.follower.read(now)
         self.latest_state = state
         dt = self.tick_dt(now)

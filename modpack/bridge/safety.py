@@ -136,6 +136,16 @@ class JointCommandGate:
         self.limiter.velocity = (new - previous) / dt  # what was actually commanded
         return new
 
+    def forget_targets(self) -> None:
+        """The world moved under the follower (a simulated reset put it home): drop the target
+        and the hold taken before, and the limiter's speed, so the next tick holds where the
+        robot is now. A kept hold drove the robot back toward its pre-reset pose. Replay and
+        order checks (`freshness`) are kept: they are about the sender, not the world."""
+        self._target = self._gripper = None
+        self.holding = False
+        self.limiter.reset()
+        self.gripper_velocity = 0.0
+
     def gripper_setpoint(self, previous: float, now: float, dt: float) -> float:
         g = self.group
         if g.gripper_range is None:
@@ -167,6 +177,13 @@ class BaseCommandGate:
         amax = np.array([base_cfg.max_linear_acceleration] * 2 + [base_cfg.max_angular_acceleration])
         self.vmax, self.amax = vmax, amax
         self.limiter = TrajectoryLimiter(vmax, amax)
+
+    def forget_targets(self) -> None:
+        """As JointCommandGate.forget_targets: after a simulated reset the base holds at its new
+        start pose, not at the target or hold it had before (the world's odometry moved)."""
+        self._target = None
+        self.holding = False
+        self.limiter.reset()
 
     def offer(self, msg: BaseCommand, pose: np.ndarray, now: float) -> bool:
         stale = self.freshness.check(msg.source, msg.seq, msg.stamp, now)
