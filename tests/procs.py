@@ -163,3 +163,33 @@ class SlowStoppingWriter(Writer):
         super()._wrote()
         if getattr(self, "_stopping", False):
             time.sleep(float(self.options.get("write_s", 1.0)))
+
+
+class LeavesWorkForTheExit(LoopProcess):
+    """Registers an exit handler and starts a non-daemon thread that finishes its file late:
+    the worker's fast exit (runtime.process.exit_now) must still run the one and wait for the
+    other, as the interpreter's own exit would."""
+
+    def __init__(self, cfg, bus, name, options=None):
+        super().__init__(cfg, bus, name, options)
+        self.rate_hz = 50.0
+
+    def setup(self) -> None:
+        import atexit
+        import threading
+        from pathlib import Path
+
+        folder = Path(self.options["folder"])
+        atexit.register(lambda: (folder / "atexit").write_text("ran"))
+
+        def late() -> None:
+            time.sleep(0.5)
+            (folder / "thread").write_text("finished")
+
+        self.late = threading.Thread(target=late, daemon=False)
+
+    def step(self, now: float) -> None:
+        pass
+
+    def teardown(self) -> None:
+        self.late.start()  # still running when the worker's run ends

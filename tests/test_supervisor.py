@@ -284,3 +284,13 @@ def test_a_second_ctrl_c_while_stopping_waits_no_longer_than_the_plain_grace(por
     assert [f.process for f in report.failures] == ["slow"] and "was killed" in report.failures[0].reason
     assert time.monotonic() - asked["at"] < 15.0
     assert report.stopped_by == "duration reached"
+
+
+def test_a_worker_exits_after_its_exit_handlers_and_threads(port, tmp_path):
+    """Workers end with exit_now (no module teardown: 0.9 s of CPU with torch imported), which
+    must keep what the interpreter's exit does that matters: exit handlers, non-daemon threads."""
+    spec = ProcessSpec("late", "tests.procs:LeavesWorkForTheExit", {"folder": str(tmp_path)})
+    report = Supervisor(_cfg(port), [spec]).run(duration=1.0)
+    assert report.ok, report.failures
+    assert (tmp_path / "atexit").read_text() == "ran"
+    assert (tmp_path / "thread").read_text() == "finished"

@@ -8,6 +8,7 @@ second, and on SIGTERM/SIGINT (or an exception) tears down in a `finally:`.
 
 from __future__ import annotations
 
+import atexit
 import importlib
 import os
 import signal
@@ -319,7 +320,26 @@ def run_worker(name: str, target: str, cfg_yaml: str, bus_settings: BusSettings,
                 _publish_stats(stats_pub, loop, pacer, bus, time.monotonic(), final=True)
                 time.sleep(0.1)  # let the final stats leave before the session closes
             bus.close()
-    raise SystemExit(code)
+    exit_now(code)
+
+
+def exit_now(code: int) -> None:
+    """End the worker as the interpreter would, less its slowest part. Its threads are joined
+    and its exit handlers run (multiprocessing's among them: its children, its queues' feeder
+    threads), the standard streams flushed; then the process exits without tearing its modules
+    down. That teardown took 0.8-1.1 s of CPU in a process that had imported torch, zenoh and
+    MuJoCo (70 ms this way, measured here): on a loaded 2-core host, after the worker's own
+    teardown, it took a deploy's policy process past its 5 s stop grace, and it was killed."""
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and not thread.daemon:
+            thread.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
+    os._exit(code)
 
 
 def _wait_for_turn(conn, flag: "_StopFlag") -> bool:
