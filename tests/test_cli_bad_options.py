@@ -46,6 +46,8 @@ BENCH = [
     (["bench", "deploy", "--seconds", "1"], "bench deploy: invalid value for '--seconds'"),
     (["bench", "deploy", "robot=nope"], "bench deploy: config: unknown robot option 'nope'"),
     (["bench", "deploy", "--checkpoint", "/nonexistent/latest.pt"], "bench deploy: no checkpoint at /nonexistent/latest.pt"),
+    (["bench", "exit", "--trials", "0"], "bench exit: invalid value for '--trials'"),
+    (["bench", "exit", "--load", "-1"], "bench exit: invalid value for '--load'"),
     (["bench", "bux"], "bench: no such command 'bux'"),
 ]
 

@@ -245,6 +245,29 @@ def register(app: typer.Typer) -> None:
                       f"{r['link_rtt_p99_ms']:.2f}")
         console.print(table)
 
+    @bench_app.command("exit")
+    def exit_cost(
+        trials: int = typer.Option(5, min=1, max=100, help="Trials of each way to exit."),
+        load: int = typer.Option(0, min=0, max=16, help="CPU-bound processes running beside it (a busy host)."),
+    ) -> None:
+        """What a worker's exit costs: the interpreter's own exit against exit_now.
+
+        A worker that has imported torch, zenoh and MuJoCo, from its last print to the process
+        gone. Every worker ends with exit_now (threads joined, exit handlers run, no module
+        teardown): the supervisor's stop grace is 5 s, however busy the host."""
+        from modpack.runtime.exit_bench import WAYS, run as exit_bench, summary
+
+        with BenchProgress("bench exit", [2.5] * (trials * len(WAYS))) as progress:
+            results = exit_bench(trials, load, progress=progress)
+        table = Table(title=f"modpack bench exit ({load} CPU-bound processes beside, {trials} trials each)",
+                      title_justify="left")
+        for col in ("way", "median ms", "max ms"):
+            table.add_column(col, justify="right" if col != "way" else "left")
+        for way, times in results.items():
+            median, worst = summary(times)
+            table.add_row(way, f"{median:.0f}", f"{worst:.0f}")
+        console.print(table)
+
     @bench_app.command("head")
     def head(
         seconds: float = typer.Option(10.0, min=1.0, max=600, help="Seconds of video to measure."),
