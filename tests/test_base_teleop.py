@@ -78,8 +78,9 @@ def back_at_start(poses: list, since: float, within: float = 0.01) -> bool:
 STARVED = 0.5  # the bridge below this fraction of its rate: the host starved the trial
 
 
-def walk_the_square(overrides: list, port: int, plan: dict, driving_timeout: float = 60.0) -> dict:
-    """One teleop run in which the scripted operator walks the square; returns what the bus saw."""
+def walk_the_square(overrides: list, port: int, last_side_done: float) -> dict:
+    """One teleop run in which the scripted operator walks the square (its fourth side done
+    `last_side_done` s after the base starts driving); returns what the bus saw."""
     poses, teleop = [], []
     settings = BusSettings(robot="arx5", listen=[f"tcp/127.0.0.1:{port}"])
     with Bus(settings, "recorder") as bus:
@@ -89,7 +90,7 @@ def walk_the_square(overrides: list, port: int, plan: dict, driving_timeout: flo
         run = subprocess.Popen([sys.executable, "-m", "modpack.cli.main", "teleop", *overrides],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
-            deadline = time.monotonic() + driving_timeout
+            deadline = time.monotonic() + 60
             driving = None
             while driving is None and time.monotonic() < deadline and run.poll() is None:
                 time.sleep(0.05)
@@ -97,7 +98,7 @@ def walk_the_square(overrides: list, port: int, plan: dict, driving_timeout: flo
             assert driving is not None, "the scripted phone never drove the base"
             # the walk's fourth side is done at driving + last_side_done; a base in slow motion
             # (an overloaded bridge) gets back to the start later: wait for it, 30 s at most
-            nominal_end = driving + plan["last_side_done"] + 1.0
+            nominal_end = driving + last_side_done + 1.0
             while time.monotonic() < nominal_end + 30.0 and run.poll() is None:
                 if time.monotonic() >= nominal_end and back_at_start(poses, driving):
                     break
@@ -134,8 +135,7 @@ def test_teleop_scripted_base_follows_the_operators_square_within_2_cm(calibrate
     spec = scripted_phone.build_spec(cfg, load_geometry(cfg.modules.base).geometry, "", "", "", "walk")
     walk = scripted_phone.make_walk(spec)
     fourth_side = [i for i, seg in enumerate(walk.segments) if seg.kind == "walk"][3]
-    # the fourth side ends here (then a last turn)
-    plan = dict(last_side_done=float(walk.starts[fourth_side + 1]))
+    last_side_done = float(walk.starts[fourth_side + 1])  # the fourth side ends here (then a last turn)
 
     # A trial in which the bridge, whose loop does nothing but tick, ran below half its rate
     # (33.7 Hz of 500 once, in a fresh-clone run on a host busy with other work) says nothing
@@ -143,7 +143,7 @@ def test_teleop_scripted_base_follows_the_operators_square_within_2_cm(calibrate
     # design. Such a trial is void and is run again, twice at most; it is never judged.
     nominal_hz = float(cfg.robot.bridge.rate_hz)
     for trial in range(3):
-        run = walk_the_square(overrides, port, plan)
+        run = walk_the_square(overrides, port, last_side_done)
         assert run["returncode"] == 0, run["out"]
         if not run["bridge_hz"] < STARVED * nominal_hz:
             break

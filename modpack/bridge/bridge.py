@@ -74,7 +74,11 @@ class Bridge(LoopProcess):
             bus.subscribe(keys.BASE_COMMAND, BaseCommand, self._on_base_command, out_of_order=True)
 
     def _start_from_measured(self) -> None:
-        """Setpoints at the measured state: nothing moves until a command says so."""
+        """Setpoints at the measured state, and no gate keeps a target or hold from before (after
+        a simulated reset one drove the robot back toward its pre-reset pose): nothing moves
+        until a command says so."""
+        for gate in [*self.gates.values(), *([self.base_gate] if self.base_gate else [])]:
+            gate.forget_targets()
         state = self.follower.read(self.clock())
         self.setpoints = {name: s.position.copy() for name, s in state.groups.items()}
         self.gripper_setpoints = {name: float(s.gripper[0]) for name, s in state.groups.items() if s.gripper.size}
@@ -102,8 +106,6 @@ class Bridge(LoopProcess):
             key, msg = self._requests.pop(0)
             if self.follower.handle(key, msg):  # the follower's world moved (a simulated reset)
                 self._start_from_measured()
-                for gate in [*self.gates.values(), *([self.base_gate] if self.base_gate else [])]:
-                    gate.forget_targets()
         state = self.follower.read(now)
         self.latest_state = state
         dt = self.tick_dt(now)

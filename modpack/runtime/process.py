@@ -327,9 +327,10 @@ def exit_now(code: int) -> None:
     """End the worker as the interpreter would, less its slowest part. Its threads are joined
     and its exit handlers run (multiprocessing's among them: its children, its queues' feeder
     threads), the standard streams flushed; then the process exits without tearing its modules
-    down. That teardown took 0.8-1.1 s of CPU in a process that had imported torch, zenoh and
-    MuJoCo (70 ms this way, measured here): on a loaded 2-core host, after the worker's own
-    teardown, it took a deploy's policy process past its 5 s stop grace, and it was killed."""
+    down. That teardown took 0.9 s in a process that had imported torch, zenoh and MuJoCo, and
+    1.6-2.2 s beside three CPU-bound processes (0.06 and 0.10 s this way: `modpack bench exit`):
+    on a loaded 2-core host, after the worker's own teardown, it took a deploy's policy process
+    past its 5 s stop grace, and it was killed."""
     for thread in threading.enumerate():
         if thread is not threading.current_thread() and not thread.daemon:
             thread.join()
