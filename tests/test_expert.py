@@ -145,6 +145,58 @@ def test_the_walk_gets_there_through_a_turned_and_shifted_mapping():
     assert np.linalg.norm(base[:2] - walker.goal[:2]) < 0.01 and abs(base[2]) < 0.01
 
 
+def _turn_on_a_slowed_world(factor: float, on_world_clock: bool, wall_s: float = 40.0) -> tuple[float, float]:
+    """The walk turning a base that runs at `factor` of real time (a simulation on a loaded
+    host): the base's yaw tracks the walk point 0.2 s (its time) late through a stiff servo,
+    as the bridge's limiter and the simulation's feed-forward make it. Returns the largest
+    yaw rate (rad/s) and yaw error (rad) over the last 10 s."""
+    walker = Walker([0, 0, 0], gain=0.8, speed=0.3, turn=0.8)
+    walker.goal = np.array([0.0, 0.0, 0.3])
+    dt, wn, delay = 0.02, 40.0, 0.2  # s of wall time a tick; rad/s, the servo's; s, the world's
+    yaw = rate = world = 0.0
+    sent, tail = [], []
+    for k in range(int(wall_s / dt)):
+        world += dt * factor
+        point = walker.update(world if on_world_clock else k * dt, np.array([0, 0, yaw]), np.array([0, 0, rate]))
+        sent.append(point[2])
+        target = sent[max(0, len(sent) - 1 - int(round(delay / (dt * factor))))]
+        substeps = max(1, int(dt * factor / 1e-3))
+        for _ in range(substeps):
+            h = dt * factor / substeps
+            rate += (wn * wn * (target - yaw) - 2 * wn * rate) * h
+            yaw += rate * h
+        if k * dt > wall_s - 10:
+            tail.append((abs(rate), abs(yaw - 0.3)))
+    return tuple(np.max(tail, axis=0))
+
+
+def test_the_walk_settles_a_base_that_runs_slower_than_real_time():
+    """On the world's clock the walk's velocity feedback keeps its gain (0.4) whatever the
+    simulation's pace; on the wall clock a world at a quarter of real time swings it (the
+    cloth expert's back-off never came to rest on a loaded host: issue 16)."""
+    assert max(_turn_on_a_slowed_world(1.0, on_world_clock=True)) < 1e-3
+    rate, error = _turn_on_a_slowed_world(0.25, on_world_clock=True)
+    assert rate < 0.01 and error < 0.01
+    rate, error = _turn_on_a_slowed_world(0.25, on_world_clock=False)
+    assert rate > 1.0  # (the same loop on the wall clock: the model shows what the clock is for)
+
+
+def test_the_plan_walks_on_the_worlds_clock(cfg, model):
+    """The observation's world time, not its wall time, paces the walk."""
+    moved = {}
+    for pace in (1.0, 0.25):
+        plan = ClothExpert(cfg, model)
+        joints = {g: model.groups[g].home.copy() for g in model.groups}
+        obs = Observation(0.0, 1, {}, joints, {g: 0.044 for g in plan.arms}, np.zeros(3), np.zeros(3), world=0.0)
+        plan.start(obs, hold=True)
+        plan.walk.goal = np.array([0.5, 0.0, 0.0])
+        for k in range(1, 51):  # 1 s of wall time, the base standing
+            t = 0.02 * k
+            targets = plan.step(Observation(t, 1, {}, joints, obs.grippers, np.zeros(3), np.zeros(3), world=t * pace))
+        moved[pace] = float(np.hypot(*targets.walk[:2]))
+    assert moved[0.25] == pytest.approx(moved[1.0] / 4, rel=0.05)
+
+
 def test_the_scripted_devices_follow_the_expert():
     from modpack.leader.emulator.process import _attach_hand
     from modpack.modules.base.scripted_phone import ScriptedPhone

@@ -27,6 +27,7 @@ import numpy as np
 from modpack.bus import keys
 from modpack.bus.messages import BaseCommand, BaseState, JointCommand, JointState, PoseTarget, SimState
 from modpack.operators.expert_plan import Observation
+from modpack.operators.world_clock import WorldClock
 from modpack.robots.model import RobotModel
 from modpack.recording.messages import EPISODE_STREAM, EpisodeEvent
 from modpack.runtime.process import LoopProcess, import_target
@@ -57,6 +58,7 @@ class ExpertOperator(LoopProcess):
         self.await_episodes = bool(self.options.get("episodes"))  # the plan starts when an episode opens
         self.episode_open = False
         self.sim_clock = (0.0, 0.0)  # (simulated time, monotonic stamp) of the last sim/state
+        self.world_clock = WorldClock()  # the simulation's pace, which the walk is closed on
         self._clock_mark = None
 
     def setup(self) -> None:
@@ -75,6 +77,7 @@ class ExpertOperator(LoopProcess):
         self.episode_open = msg.action == "open"
 
     def _on_sim(self, msg: SimState) -> None:
+        self.world_clock.observe(float(msg.sim_time), float(msg.stamp))
         if not msg.task:
             return
         try:
@@ -105,7 +108,7 @@ class ExpertOperator(LoopProcess):
         c, s = np.cos(pose[2]), np.sin(pose[2])
         velocity = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])  # base frame -> odometry frame
         return Observation(now=now, seed=seed, objects=dict(objects), joints=joints,
-                           grippers=grippers, base=pose, base_velocity=velocity)
+                           grippers=grippers, base=pose, base_velocity=velocity, world=self.world_clock.advance(now))
 
     def step(self, now: float) -> None:
         obs = self._observe(now)

@@ -39,6 +39,7 @@ class Observation:
     grippers: dict[str, float]  # group -> measured opening (m)
     base: np.ndarray  # measured x, y, yaw of the base (odometry frame)
     base_velocity: Optional[np.ndarray] = None  # its velocity in the odometry frame (m/s, m/s, rad/s)
+    world: Optional[float] = None  # s, the world's clock (world_clock.WorldClock: a simulation's pace); None: now's
 
 
 @dataclass
@@ -92,7 +93,10 @@ class Walker:
 
     def update(self, now: float, base: np.ndarray, velocity: Optional[np.ndarray] = None) -> np.ndarray:
         """The operator's next walk point, from the base pose (and its odometry-frame velocity:
-        the operator stops walking where the base, still moving, will come to rest)."""
+        the operator stops walking where the base, still moving, will come to rest). `now` is
+        the world's clock, which the base's velocity is measured in: on a wall clock faster
+        than a slowed simulation the velocity feedback's gain grows by the factor, and the
+        base swings (see world_clock)."""
         dt = 0.0 if self.last is None else min(now - self.last, 0.1)
         self.last = now
         ahead = base if velocity is None else base + LOOK_AHEAD * np.asarray(velocity, float)
@@ -226,7 +230,7 @@ class ExpertPlan:
     def step(self, obs: Observation) -> Targets:
         now = obs.now
         if self.holding:
-            return self.targets(now, obs.base, obs.base_velocity)
+            return self.targets(now, obs.base, obs.base_velocity, obs.world)
         while not self.failed and self.index < len(self.steps):
             s = self.steps[self.index]
             if s.until is None and self.moving(now):
@@ -239,17 +243,22 @@ class ExpertPlan:
                 break
             self.index += 1
             self._begin(obs)
-        return self.targets(now, obs.base, obs.base_velocity)
+        return self.targets(now, obs.base, obs.base_velocity, obs.world)
 
     def _moves_time(self) -> float:
         channels = list(self.hand.values()) + list(self.grip.values()) + [self.neck]
         # (moves that ended before the step began, as the return home before a held start, count 0)
         return max(0.0, max(c.t0 + c.duration for c in channels) - self.step_started)
 
-    def targets(self, now: float, base: Optional[np.ndarray] = None, velocity: Optional[np.ndarray] = None) -> Targets:
+    def targets(self, now: float, base: Optional[np.ndarray] = None, velocity: Optional[np.ndarray] = None,
+                world: Optional[float] = None) -> Targets:
+        """The devices' targets at `now`: the hands' and the head's moves on the wall clock (open
+        loop: the steps wait for the robot to arrive), the walk closed on the base on the world's
+        clock `world` (now's where None)."""
         hands = {g: (self.hand[g].at(now), float(self.grip[g].at(now)[0])) for g in self.arms}
         head = self.ik[self.head_group].fk(self.neck.at(now))
-        walk = self.walk.update(now, base, velocity) if base is not None else self.walk.point.copy()
+        clock = now if world is None else world
+        walk = self.walk.update(clock, base, velocity) if base is not None else self.walk.point.copy()
         return Targets(hands=hands, walk=walk, head=head)
 
     # -- helpers for plans
