@@ -92,6 +92,12 @@ def test_a_dataset_offers_its_simulated_successes_and_an_episode_folder_any_simu
     assert replay_plan.seeds(replay_plan.episodes_to_replay(str(dataset))) == [(str(dataset / "episode_000001"), 7)]
 
 
+def test_a_replays_rollout_runs_the_recording_its_ramp_and_the_settling(dataset):
+    chosen = replay_plan.episodes_to_replay(str(dataset))  # one episode of 7 s
+    assert replay_plan.rollout_duration(chosen, 60.0, 0.5) == 13.0  # 7 + 0.5 + 5, in whole seconds
+    assert replay_plan.rollout_duration(chosen, 60.0, 20.0) == 32.0  # a slow safe start is waited for
+
+
 def test_a_dataset_named_by_its_task_is_found_under_record_root(dataset):
     """`--replay cloth record.root=R` replays R/cloth, where `modpack record ... record.root=R` wrote it."""
     from modpack.cli.stages.deploy import compose_replay

@@ -9,6 +9,7 @@ layout, its cameras, the task's observation rate) and its world (the follower ba
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Sequence
 
@@ -20,6 +21,9 @@ from modpack.deploy.plan import _named, _select, overrides_for
 from modpack.recording import layout
 
 #: what the recorded actions are tied to, taken from the recording unless the user sets it
+# s a replay's rollout runs past its recording's length and its ramp: the task's success check
+# holds (record.success_hold, 2 s) and the replay lags the recording (0.42-0.56 s measured)
+SETTLE_S = 5.0
 RECORDED = ("robot.action", "robot.cameras", "robot.bridge.backend", "task.obs_rate_hz")
 
 
@@ -67,3 +71,10 @@ def adopt_recorded(cfg, recorded, user: Sequence[str]) -> None:
 def seeds(episodes: Sequence[Episode]) -> list[tuple[str, int]]:
     """(episode folder, the seed of its world) of each."""
     return [(str(ep.path), int(ep.attrs["sim"]["seed"])) for ep in episodes]
+
+
+def rollout_duration(episodes: Sequence[Episode], max_episode_s: float, min_ramp_s: float) -> float:
+    """s each replay's rollout may run: the longest recording (the task's longest episode where
+    one has no duration), the safe start's ramp and SETTLE_S, in whole seconds."""
+    longest = max(float(ep.duration_s or max_episode_s) for ep in episodes)
+    return float(math.ceil(longest + float(min_ramp_s) + SETTLE_S))

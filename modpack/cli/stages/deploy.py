@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import concurrent.futures
-import math
 import multiprocessing
 import re
 from pathlib import Path
@@ -98,8 +97,7 @@ def compose_replay(where: str, overrides: list[str]):
                    "it needs the simulated robot (robot.bridge.backend=mujoco)")
     cfg.episodes = len(chosen)
     if cfg.duration is None:  # each rollout as long as the longest recording, and its ramp and settling
-        longest = max(float(ep.duration_s or cfg.task.max_episode_s) for ep in chosen)
-        cfg.duration = float(math.ceil(longest + 5.0))
+        cfg.duration = replay_plan.rollout_duration(chosen, cfg.task.max_episode_s, cfg.deploy.min_ramp_s)
     if not cfg.deploy.rollouts:
         cfg.deploy.rollouts = f"{cfg.task.name}_replays"
     return cfg, replay_plan.seeds(chosen)
