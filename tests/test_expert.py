@@ -197,6 +197,29 @@ def test_the_plan_walks_on_the_worlds_clock(cfg, model):
     assert moved[0.25] == pytest.approx(moved[1.0] / 4, rel=0.05)
 
 
+def test_a_step_gives_up_after_its_timeout_of_the_worlds_time(cfg, model):
+    """A walk in a world at a quarter of real time waits four times its timeout on the wall
+    clock before it gives up (the world's time runs it); in real time, the timeout after the
+    step's own moves."""
+    gave_up = {}
+    for pace in (1.0, 0.25):
+        plan = ClothExpert(cfg, model)
+        joints = {g: model.groups[g].home.copy() for g in model.groups}
+        grips = {g: 0.044 for g in plan.arms}
+        plan.start(Observation(0.0, 1, {}, joints, grips, np.zeros(3), np.zeros(3), world=0.0))
+        plan.index, plan.active = [s.name for s in plan.steps].index("backing off the counter"), "right_arm"
+        plan._begin(Observation(0.0, 1, {}, joints, grips, np.zeros(3), np.zeros(3), world=0.0))
+        t = 0.0
+        while not plan.failed and t < 300:
+            t += 0.1  # the base never moves: the step cannot end
+            plan.step(Observation(t, 1, {}, joints, grips, np.zeros(3), np.zeros(3), world=t * pace))
+        gave_up[pace] = t
+    timeout = next(s.timeout for s in plan.steps if s.name == "backing off the counter")
+    assert timeout < gave_up[1.0] < timeout + 5.0
+    assert gave_up[0.25] == pytest.approx(timeout / 0.25, abs=0.2)
+    assert "of the world's time" in plan.failed
+
+
 def test_the_scripted_devices_follow_the_expert():
     from modpack.leader.emulator.process import _attach_hand
     from modpack.modules.base.scripted_phone import ScriptedPhone
@@ -265,11 +288,13 @@ def test_the_plan_runs_the_expert_only_with_its_devices_in_a_simulated_task(herm
 @pytest.mark.timeout(900)  # 102 s alone; 240 s beside the other test worker (make test), more beside other load
 def test_one_seeded_cloth_episode_through_the_stack_succeeds(tmp_path, hermetic_home):
     """The expert moves the emulated leader arms, the scripted phone and the scripted headset;
-    the recorder labels the episode with the task's success check."""
+    the recorder labels the episode with the task's success check. (The episode may take 240 s:
+    it ends on success, 52-62 s in real time; beside three CPU-bound processes the simulation
+    runs at 0.23-0.6 of real time, the expert's walk and its timeouts with it, and it took 82-92 s.)"""
     cameras = [f"robot.cameras.{c}.{k}={v}" for c in ("head", "left_wrist", "right_wrist")
                for k, v in (("width", 160), ("height", 120))]
     proc = subprocess.run([sys.executable, "-m", "modpack.cli.main", "record", *CFG, "modules=[arms,base,head]",
-                           "episodes=1", "duration=110", "task.max_episode_s=110", f"record.root={tmp_path}",
+                           "episodes=1", "duration=240", "task.max_episode_s=240", f"record.root={tmp_path}",
                            "dashboard=false", "modules.arms.comm_retries=20", f"bus.listen=[tcp/127.0.0.1:{free_port()}]", "modules.base.host=127.0.0.1", f"modules.base.port={free_port()}", *cameras],
                           capture_output=True, text=True, timeout=850, env={**os.environ, "MODPACK_EXPERT_LOG": "1"})
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

@@ -41,6 +41,10 @@ class Observation:
     base_velocity: Optional[np.ndarray] = None  # its velocity in the odometry frame (m/s, m/s, rad/s)
     world: Optional[float] = None  # s, the world's clock (world_clock.WorldClock: a simulation's pace); None: now's
 
+    @property
+    def world_now(self) -> float:
+        return self.now if self.world is None else self.world
+
 
 @dataclass
 class Targets:
@@ -133,7 +137,7 @@ class Step:
     name: str
     begin: Callable[["ExpertPlan", Observation], None]  # sets the channels' moves
     until: Optional[Callable[["ExpertPlan", Observation], bool]] = None  # and then waits for this
-    timeout: float = 10.0  # s the condition may take before the step gives up waiting
+    timeout: float = 10.0  # s of the world's time the condition may take before the step gives up waiting
 
 
 @dataclass
@@ -162,6 +166,7 @@ class ExpertPlan:
         self.steps: list[Step] = self.build()
         self.index = 0
         self.step_started = 0.0
+        self.step_started_world = 0.0  # (the world's clock: Observation.world_now)
         self.waiting = False
         self.holding = False  # start(hold=True) until release(): the devices go home and wait
         self.failed: str = ""  # why the plan gave up (IK failed, a condition timed out); "" while it goes on
@@ -191,7 +196,7 @@ class ExpertPlan:
             self.grip[g].move(obs.now, [self.open_width(g)], max(self.speeds.least, opening / self.speeds.gripper) if opening else 0.0)
         self.walk = Walker(obs.base, self.speeds.walk_gain, 2 * self.speeds.walk, 2 * self.speeds.turn)
         self.index, self.failed, self.waiting = 0, "", False
-        self.step_started = obs.now
+        self.step_started, self.step_started_world = obs.now, obs.world_now
         self.episode_started = obs.now
         self.holding = hold
         if not hold:
@@ -207,7 +212,7 @@ class ExpertPlan:
         return not self.holding
 
     def _begin(self, obs: Observation) -> None:
-        self.step_started = obs.now
+        self.step_started, self.step_started_world = obs.now, obs.world_now
         self.waiting = False
         if self.index < len(self.steps):
             try:
@@ -230,20 +235,24 @@ class ExpertPlan:
     def step(self, obs: Observation) -> Targets:
         now = obs.now
         if self.holding:
-            return self.targets(now, obs.base, obs.base_velocity, obs.world)
+            return self.targets(now, obs.base, obs.base_velocity, obs.world_now)
         while not self.failed and self.index < len(self.steps):
             s = self.steps[self.index]
             if s.until is None and self.moving(now):
                 break
             if s.until is not None and not s.until(self, obs):  # (it may move the channels on)
-                if now - self.step_started > s.timeout + self._moves_time():
-                    self.failed = f"{s.name}: gave up waiting after {s.timeout:.0f} s" + (f" ({self.note})" if self.note else "")
+                # a person waits as long in a slowed world as in real time: the timeout counts
+                # the world's time, and never ends before the step's own moves (wall clock) do
+                if (obs.world_now - self.step_started_world > s.timeout
+                        and now - self.step_started > s.timeout + self._moves_time()):
+                    self.failed = (f"{s.name}: gave up waiting after {s.timeout:.0f} s of the world's time "
+                                   f"({now - self.step_started:.0f} s of wall time)" + (f"; {self.note}" if self.note else ""))
                 break
             if self.moving(now):
                 break
             self.index += 1
             self._begin(obs)
-        return self.targets(now, obs.base, obs.base_velocity, obs.world)
+        return self.targets(now, obs.base, obs.base_velocity, obs.world_now)
 
     def _moves_time(self) -> float:
         channels = list(self.hand.values()) + list(self.grip.values()) + [self.neck]

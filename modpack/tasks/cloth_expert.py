@@ -36,7 +36,7 @@ WALK_TOLERANCE = (0.02, 0.06)  # m, rad the base must settle within before the a
 BASKET_TOLERANCE = (0.05, 0.1)
 REST_SPEED = (0.005, 0.01)  # m/s, rad/s: the base is at rest below these
 ARM_TOLERANCE = 0.1  # rad, largest joint error of the follower arm before the plan goes on
-SETTLE_TIME = 0.5  # s the base stays at rest within tolerance before the plan goes on
+SETTLE_TIME = 0.5  # s of the world's time the base stays at rest within tolerance before the plan goes on
 
 
 def tool_down(yaw: float) -> np.ndarray:
@@ -129,8 +129,8 @@ class ClothExpert(ExpertPlan):
             self._settled_since = None
             return False
         if getattr(self, "_settled_since", None) is None:
-            self._settled_since = obs.now
-        return obs.now - self._settled_since >= SETTLE_TIME
+            self._settled_since = obs.world_now
+        return obs.world_now - self._settled_since >= SETTLE_TIME
 
     def _arm_arrived(self, obs: Observation) -> bool:
         """The follower arm has come to the hand's target (a person waits for the robot: on a
