@@ -7,11 +7,16 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import pytest
 import zarr
 
 from modpack.bus.messages import SimState
+from modpack.config import compose
+from modpack.recording import layout
+from modpack.recording.messages import WriterStatus
+from modpack.recording.recorder import Recorder
 from modpack.recording.sim_episodes import SimEpisodes
 from modpack.tasks.base import scenario_for_seed
 from modpack.tasks.cloth import ClothTask
@@ -53,6 +58,33 @@ def test_outcome_is_the_tasks_check_of_the_episodes_own_seed():
     assert sim.ready(3) and sim.outcome() == "failure"
     callback(_state(3, success=True))
     assert sim.outcome() == "success"
+
+
+def test_the_verdict_is_the_checks_when_the_episode_stopped_not_when_its_writers_closed(tmp_path):
+    """The world goes on while the writers close. A 25 s episode cut by its duration was
+    labelled failure and kept sim.success True, read from the task's report once its writers
+    had closed (beside three CPU-bound processes, while the expert went on to finish the task);
+    deploy's evaluation counts sim.success, so a rollout's late success would count."""
+    cfg = compose(["robot=arx5", "task=cloth", f"record.root={tmp_path}", "episodes=1", "duration=1"])
+    rec = Recorder(cfg, bus=None, name="recorder", options={"writers": ["writer-state"], "streams": ["leader/left_arm"]})
+    bus = _Bus()
+    rec.sim, rec.event_pub, rec.status_pub = SimEpisodes(bus), bus.publisher("e", None), bus.publisher("s", None)
+    world = bus.callbacks["sim/state"]
+    layout.open_dataset(rec.dataset, "cloth")  # (setup's)
+    rec.writer_reports["writer-state"] = {"state": "ready"}
+    world(_state(1, success=False))
+    rec._start(time.monotonic())
+    assert rec.state == "recording" and rec.episode == "episode_000001"
+    rec.started -= 2.0  # its 1 s has passed
+    rec.step(time.monotonic())
+    assert rec.state == "closing" and rec.outcome == "failure"
+    world(_state(1, success=True))  # the cloth lands while the writers close
+    report = {"writer": "writer-state", "episode": "episode_000001", "state": "idle", "closed": ["episode_000001"]}
+    rec._on_writer(WriterStatus(report=json.dumps(report)))
+    rec.step(time.monotonic())
+    assert rec.state == "done" and rec.done[-1]["committed"]  # (its one episode)
+    attrs = zarr.open_group(str(tmp_path / "cloth" / "episode_000001"), mode="r").attrs
+    assert attrs["outcome"] == "failure" and attrs["sim"]["success"] is False and attrs["sim"]["seed"] == 1
 
 
 @pytest.mark.slow

@@ -61,6 +61,7 @@ class Recorder(LoopProcess):
         self.until = 0.0
         self.outcome: Optional[str] = None
         self.stop_reason = ""
+        self.sim_verdict: dict = {}  # the simulated world's attrs (seed, success) when the episode stopped
         self.done: list[dict] = []  # episodes closed in this run: name, outcome, committed, duration
         self.message = ""  # the last thing the operator must know (disk low, write error)
         self.disk_free = float("inf")
@@ -72,6 +73,7 @@ class Recorder(LoopProcess):
         self._next_send = 0.0
         self._next_disk = 0.0
         self._ready_at = 0.0
+        self.sim: Optional[SimEpisodes] = None  # a simulated task's seeded resets and check (setup)
 
     # ------------------------------------------------------------------ setup
     def setup(self) -> None:
@@ -210,6 +212,9 @@ class Recorder(LoopProcess):
     def _stop(self, now: float, outcome: Optional[str], reason: str) -> None:
         self.until = time.monotonic()
         self.outcome, self.stop_reason = outcome, reason
+        # the task's check as the episode ends, with the outcome: the world goes on while the
+        # writers close (seconds on a loaded host), and a check read then judged later rows
+        self.sim_verdict = self.sim.attrs() if self.sim is not None else {}
         self.state = "closing"
         self._close_deadline = self.until + float(self.rcfg.close_timeout)
         self._send_event()
@@ -264,7 +269,7 @@ class Recorder(LoopProcess):
         attrs = {"state": "closed" if not missing else "incomplete", "outcome": self.outcome,
                  "stopped_by": self.stop_reason, "duration_s": round(duration, 4),
                  "ended_wall": time.time(), "health": health, "write_errors": errors,
-                 "missing_writers": missing, **(self.sim.attrs() if self.sim is not None else {})}
+                 "missing_writers": missing, **self.sim_verdict}
         committed = False
         try:
             layout.release_space(self.path)  # room for the metadata and the marker, even on a full disk
