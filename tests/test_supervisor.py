@@ -20,7 +20,9 @@ pytestmark = pytest.mark.slow
 
 
 def _cfg(port, *extra):
-    return compose([f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=20", *extra])
+    # the default 60 s: on a loaded host (make test-loaded, 2026-12-24) a bridge and a worker
+    # that imports torch were not ready after 20 s
+    return compose([f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=60", *extra])
 
 
 def _specs(*more):
