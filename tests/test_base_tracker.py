@@ -178,7 +178,7 @@ def test_an_odometry_jump_re_references_so_the_base_is_not_driven_back():
     for i in range(30, 60):  # the reset: the odometry shows home from one state to the next
         out = tr.update(i / 60, sample(i / 60, 0.0, seq=i), home, stamp + i / 60)
         np.testing.assert_allclose(out.target, home, atol=1e-9)
-    assert tr.odometry_jumps == 1 and tr.references == 2
+    assert tr.odometry.count == 1 and tr.references == 2
 
 
 @given(step=st.floats(0.0, 0.049), dt=st.floats(1e-4, 0.1), turn=st.floats(0.0, 0.099))
@@ -187,4 +187,4 @@ def test_a_base_that_drives_or_reports_in_batches_is_no_odometry_jump(step, dt, 
     tr = tracking.OperatorTracker(GEOMETRY, timeout=0.1)
     tr.update(0.0, sample(0.0, 0.0), np.zeros(3), 1.0)
     tr.update(0.01, sample(0.01, 0.0, seq=1), np.array([step, 0.0, turn]), 1.0 + dt)
-    assert tr.odometry_jumps == 0 and tr.references == 1
+    assert tr.odometry.count == 0 and tr.references == 1

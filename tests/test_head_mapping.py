@@ -291,3 +291,28 @@ def test_stale_pose_holds_and_fresh_pose_reengages_without_a_jump(rig):
     resumed = ctrl.step(1.25, HeadPose(T_c.homogeneous, 1.25, 101), pin.SE3.Identity(), braking)
     assert resumed.engaged_now
     np.testing.assert_allclose(resumed.q, stale.q, atol=1e-4)
+
+
+def test_after_an_odometry_jump_the_neck_engages_again_where_it_is(rig):
+    """A simulated world's reset puts the base 0.43 m back and the neck home while the headset
+    streams on: the world target engaged in the old odometry made the neck reach 0.43 m ahead
+    (in a make test-loaded run it stretched 19 cm up into its limits, and the next recorded
+    episode began there). Re-referenced, the neck stays where the reset put it."""
+    name, solver, group = rig
+    T_b_c0 = camera_home(solver, group)
+    before, after = base_pose(0.408, 0.09, 0.0), base_pose(-0.024, 0.006, 0.3)  # (turned too: the rby1m neck only turns)
+    T_c = headset_pose_for(before * T_b_c0, B)  # the head still, the body at the counter
+    for rereference in (False, True):
+        ctrl = controller(solver, group)
+        q = group.home.copy()
+        for i in range(10):
+            q = ctrl.step(i * DT, HeadPose(T_c.homogeneous, i * DT, i + 1), before, q).q
+        if rereference:
+            ctrl.rereference()
+        now = 10 * DT
+        cmd = ctrl.step(now, HeadPose(T_c.homogeneous, now, 11), after, group.home.copy())
+        reach = float(np.max(np.abs(cmd.q - group.home)))
+        if rereference:
+            assert cmd.engaged_now and reach < 1e-3, reach
+        else:
+            assert reach > 0.05, "without it the neck reaches for the old odometry's target (what the test is for)"

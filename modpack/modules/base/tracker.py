@@ -11,7 +11,8 @@
   between two of its states, on the robot's own stamps: a simulated world reset that puts
   the robot home, a real robot's odometry reset or relocalisation): the reference goes, and
   the next one is taken at the new pose, so the base is never driven back to where the old
-  odometry had it (it was: into the next episode's objects). `odometry_jumps` counts them.
+  odometry had it (it was: into the next episode's objects). `odometry.count` counts them
+  (modpack/robots/odometry_jump.py).
 - The first fresh, held pose after any of these takes a new reference (session pose <->
   current base pose), so the base never jumps when driving resumes.
 """
@@ -25,6 +26,7 @@ import numpy as np
 
 from modpack.modules.base.frames import PhoneGeometry, Pose, Reference, heading, operator_pose, wrap
 from modpack.modules.base.protocol import PoseSample
+from modpack.robots.odometry_jump import OdometryJumps
 
 WAITING = "waiting for phone"
 STALE = "stale: holding"
@@ -32,7 +34,6 @@ RELEASED = "released: holding"
 DRIVING = "driving"
 JUMP = "tracking jump: holding"
 NO_BASE = "waiting for robot state"
-ODOMETRY_JUMP = (0.05, 0.1)  # m, rad: the least step between two base states that can be an odometry jump
 
 
 @dataclass
@@ -55,8 +56,8 @@ class OperatorTracker:
         self.jumps = 0  # tracking jumps held
         self.ever_fresh = False
         self._previous: Optional[tuple[PoseSample, Pose]] = None  # the last fresh pose looked at
-        self.odometry_jumps = 0  # base poses that moved faster than the base can (reset odometry)
-        self._base_before: Optional[tuple[float, np.ndarray]] = None  # (stamp s, pose) of the last base state
+        # base poses that moved faster than the base can (the operator's limits: a base is slower)
+        self.odometry = OdometryJumps(max_speed, max_turn_rate)
 
     def _is_jump(self, sample: PoseSample, operator: Pose) -> bool:
         """Did the operator move faster than a person can since the previous pose? Timed on the
@@ -79,22 +80,6 @@ class OperatorTracker:
         """Faster than max_speed or max_turn_rate: a walk of `moved` m, a turn of `turned` rad in dt s."""
         return moved / dt > self.max_speed or turned / dt > self.max_turn_rate
 
-    def _odometry_jumped(self, base_pose: np.ndarray, stamp: Optional[float]) -> bool:
-        """Did the measured base move faster than any base drives since its previous state?
-        Timed on the robot's stamps (a state seen again, or no stamp, is no evidence)."""
-        if stamp is None:
-            return False
-        before, self._base_before = self._base_before, (float(stamp), base_pose.copy())
-        if before is None or not float(stamp) > before[0]:
-            return False
-        moved = float(np.hypot(*(base_pose[:2] - before[1][:2])))
-        turned = abs(wrap(float(base_pose[2] - before[1][2])))
-        # and by more than a state's batching can bunch up (a robot whose SDK reports at 100 Hz
-        # republished at 500 Hz moves a 10 ms step within one 2 ms tick)
-        if moved < ODOMETRY_JUMP[0] and turned < ODOMETRY_JUMP[1]:
-            return False
-        return self._too_fast(moved, turned, float(stamp) - before[0])
-
     def update(self, now: float, sample: Optional[PoseSample], base_pose: Optional[np.ndarray],
                base_stamp: Optional[float] = None) -> TrackerOutput:
         """`base_stamp`: the base state's capture stamp (s, the robot's monotonic clock)."""
@@ -104,8 +89,7 @@ class OperatorTracker:
             self.state = NO_BASE
             return TrackerOutput(None, self.state, None, age)
         base_pose = np.asarray(base_pose, float)
-        if self._odometry_jumped(base_pose, base_stamp):
-            self.odometry_jumps += 1
+        if self.odometry.jumped(base_pose, base_stamp):
             self.reference = None  # the next reference is taken at the pose the base now has
         if sample is None or age > self.timeout:
             self.reference = None

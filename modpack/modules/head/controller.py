@@ -131,6 +131,15 @@ class HeadController:
         self.solve_seconds: deque[float] = deque(maxlen=2048)
         self.last: HeadCommand | None = None
 
+    def rereference(self) -> None:
+        """The base's odometry jumped (a simulated world's reset, a relocalisation): the world
+        target referenced at engage is in the old odometry, and the neck would reach for it
+        (after a reset, 0.43 m ahead: the neck stretched 19 cm up into its joint limits, and the
+        next episode began there). The next fresh pose engages again at the measured neck."""
+        self.mapping.disengage()
+        self.hold_q = None
+        self.q_warm = None
+
     def fresh(self, pose: HeadPose | None, now: float) -> bool:
         return pose is not None and now - pose.arrival <= self.timeout
 

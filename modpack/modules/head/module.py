@@ -31,6 +31,7 @@ from modpack.modules.head.messages import STATUS_STREAM, TARGET_STREAM, HeadStat
 from modpack.modules.head.neck_solvers import SolverError, head_action_segment, make_solver
 from modpack.modules.head.video import HeadVideo, VideoError, head_cameras
 from modpack.modules.module import Module
+from modpack.robots.odometry_jump import OdometryJumps
 from modpack.robots.model import RobotModel, RobotModelError
 from modpack.runtime.process import FatalError
 from modpack.bus.reports import to_json
@@ -120,6 +121,11 @@ class HeadModule(Module):
         self.state_subs = {g: bus.subscribe(keys.state_stream(g), JointState) for g in self.model_groups}
         self.has_base = self.cfg.robot.base is not None
         self.base_history = BaseHistory()
+        self._odometry_jumped = False  # set by the bus's thread, acted on by the loop
+        if self.has_base:
+            b = self.cfg.robot.base
+            # twice the base's own limits: a state faster than that is a jump, not a drive
+            self.odometry = OdometryJumps(2 * float(b.max_linear_velocity), 2 * float(b.max_angular_velocity))
         if self.scripted:
             self.body = mp.get_context("spawn").Array("d", 4)
         if self.has_base:
@@ -141,6 +147,9 @@ class HeadModule(Module):
                                     metadata=self.video.metadata if self.video is not None else None).start()
 
     def _on_base_state(self, msg: BaseState) -> None:
+        if self.odometry.jumped(msg.pose, msg.stamp):
+            self.base_history = BaseHistory()  # (no base pose interpolated across the jump)
+            self._odometry_jumped = True
         self.base_history.add(time.monotonic(), msg.stamp, msg.pose, msg.velocity)
         if self.body is not None:  # the scripted operator's body is where the base is
             with self.body.get_lock():
@@ -231,6 +240,9 @@ class HeadModule(Module):
         if self.ready_at is None:
             self.ready_at = now
         q, dq = measured
+        if self._odometry_jumped:
+            self._odometry_jumped = False
+            self.controller.rereference()
         pose = self.client.latest()
         T_base = self.base_history.se3_at(pose.arrival if pose is not None else now) if self.has_base else pin.SE3.Identity()
         cmd = self.controller.step(now, pose, T_base, q, dq)
