@@ -153,8 +153,9 @@ def rig(request):
     return cfg.robot.name, solver, group
 
 
-def controller(solver, group) -> HeadController:
-    return HeadController(solver, HeadMapping(B), timeout=0.1, max_acceleration=group.max_acceleration)
+def controller(solver, group, reengage_after: float = 0.5) -> HeadController:
+    return HeadController(solver, HeadMapping(B), timeout=0.1, max_acceleration=group.max_acceleration,
+                          reengage_after=reengage_after)
 
 
 def camera_home(solver, group) -> pin.SE3:
@@ -253,8 +254,10 @@ def test_scripted_head_is_the_inverse_model(rig):
 
 
 def test_stale_pose_holds_and_fresh_pose_reengages_without_a_jump(rig):
+    """With reengage_after 0 every hold ends in a new reference (the default does so after a
+    gap of over 0.5 s: the headset taken off, a reconnect)."""
     name, solver, group = rig
-    ctrl = controller(solver, group)
+    ctrl = controller(solver, group, reengage_after=0.0)
     T_b_c0 = camera_home(solver, group)
     q = group.home.copy()
     # no pose yet: hold where the neck is
@@ -291,6 +294,42 @@ def test_stale_pose_holds_and_fresh_pose_reengages_without_a_jump(rig):
     resumed = ctrl.step(1.25, HeadPose(T_c.homogeneous, 1.25, 101), pin.SE3.Identity(), braking)
     assert resumed.engaged_now
     np.testing.assert_allclose(resumed.q, stale.q, atol=1e-4)
+
+
+@pytest.mark.parametrize("gap", [0.15, 0.3, 0.45])
+def test_a_short_gap_in_the_stream_keeps_the_reference_so_the_camera_stays_with_the_head(rig, gap):
+    """The head turns at 1 rad/s and the stream stops for `gap` s (a loaded host, a Wi-Fi
+    hiccup): the neck holds, and the first pose after the gap is followed through the same
+    reference, so the camera looks where the head does. Re-referencing at the hold (what
+    every hold did) shifted the camera's yaw by the head's turn during the gap for good: a
+    make test-loaded run's head turn spanned (-0.419, 0.18) rad for the head's +-0.3."""
+    name, solver, group = rig
+    T_b_c0 = camera_home(solver, group)
+    for reengage_after, keeps in ((0.5, True), (0.0, False)):
+        ctrl = controller(solver, group, reengage_after=reengage_after)
+        q = group.home.copy()
+        yaw = lambda t: 0.3 * math.sin(t)  # noqa: E731 (1 rad/s through 0 at t = 0)
+        t, i = -0.5, 0
+        while t < 1.0:
+            i += 1
+            in_gap = 0.0 < t < gap
+            pose = None if in_gap and t > 0.0 else HeadPose(headset_pose_for(T_b_c0 * head_turn(yaw(t), 0.0), B).homogeneous,
+                                                             t, i)
+            if in_gap:  # the last pose before the gap stays the newest
+                pose = last
+            cmd = ctrl.step(t, pose, pin.SE3.Identity(), q)
+            q = cmd.q
+            if not in_gap:
+                last = pose
+            t += DT
+        want = yaw(t - DT) - yaw(-0.5)  # the camera at home when the head was at yaw(-0.5)
+        got = Rotation.from_matrix(T_b_c0.rotation.T @ solver.camera_pose(q).rotation).as_euler("ZYX")[0]
+        if keeps:
+            assert abs(got - want) < math.radians(0.5), (got, want)
+            assert ctrl.engagements == 1
+        else:
+            assert abs(got - want) > 0.5 * (yaw(gap) - yaw(0.1)), "without it the camera is off by the turn during the gap"
+            assert ctrl.engagements == 2
 
 
 def test_after_an_odometry_jump_the_neck_engages_again_where_it_is(rig):

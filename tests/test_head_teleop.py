@@ -90,7 +90,12 @@ def test_decoupling_follow_and_hold_against_a_fake_headset(port):
     T_b_c0 = solver.camera_pose(group.home)
     B = np.asarray(DEFAULT_BASIS)
     T_H_W = pin.SE3(Rotation.from_euler("z", 0.4).as_matrix(), np.array([2.0, -1.0, 0.3]))  # the headset's world
-    history = BaseHistory()
+    # The operator's body is where the base is; this process learns that over the bus, and on
+    # a loaded host its bus thread can be starved for a few hundred ms, and held at the last
+    # sample the modelled head lags the body by the stall (a loaded run showed up to 60 mm of
+    # error while walking with no pose held). A person's head does not lag their body, so the
+    # model extrapolates the base's measured velocity.
+    history = BaseHistory(max_extrapolation=1.0)
     head = {"yaw": 0.0}
 
     def operator_head(now: float):
@@ -154,7 +159,8 @@ def test_decoupling_follow_and_hold_against_a_fake_headset(port):
             head["yaw"] = 0.0
             hold_for(0.5, "rest")
             fake.pause()
-            hold_for(0.8, "stale")
+            head["yaw"] = 0.2  # the operator turns while the stream is off, longer than
+            hold_for(0.8, "stale")  # modules.head.reengage_after (0.5 s): a new reference, no jump
             fake.resume()
             hold_for(1.0, "resumed")
         done["ok"] = True
@@ -210,7 +216,8 @@ def test_decoupling_follow_and_hold_against_a_fake_headset(port):
     assert len(followed) > 0.5 * len(turn)  # most ticks follow (a loaded machine delays some poses: hold)
     assert all(m.position_error < 0.001 and m.rotation_error < math.radians(0.5) for m in followed)
 
-    # 3. stale stream: the neck holds; the fresh stream re-engages where the neck is
+    # 3. stale stream (0.8 s, over reengage_after): the neck holds; the fresh stream
+    # re-engages where the neck is, although the head turned meanwhile
     stale = [m for m in of("stale") if m.holding]
     assert len(stale) >= 5  # 0.8 s without poses at 60 Hz: the neck holds (a few ticks show it)
     held = stale[-1].position

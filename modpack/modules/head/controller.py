@@ -5,7 +5,14 @@ neck command, with engage, hold and re-engage.
   way into a hold the target is latched where the neck can stop (measured position plus its
   braking distance at the group's acceleration limit), so it comes to rest without going back.
 - The first fresh pose after a hold engages: T_s is that pose and T_init the camera's world
-  pose now (measured neck, base), so the first command is where the neck already is.
+  pose now (measured neck, base), so the first command is where the neck already is. A gap in
+  the stream of at most `reengage_after` keeps the reference instead: the neck picks up where
+  the head is now (the bridge's limits slew it there), so the camera stays aligned with the
+  head. Re-referencing after every hiccup drifted it: each pose that ends a gap is the one
+  most delayed in transit, and the protocol carries no capture time, so pairing it with the
+  base at its arrival baked the base's motion during that delay into every later target (a
+  loaded host: 12 mm while walking), and a head turning through a gap shifted the camera's
+  yaw for good (0.12 rad).
 - Otherwise T_neck = mapping.neck(T_c, T_base) is solved, warm-started from the last solution.
 
 T_base is the base pose at the headset pose's arrival (BaseHistory), so the base and head
@@ -118,10 +125,13 @@ class BaseHistory:
 
 
 class HeadController:
-    def __init__(self, solver: NeckSolver, mapping: HeadMapping, timeout: float, max_acceleration: np.ndarray):
+    def __init__(self, solver: NeckSolver, mapping: HeadMapping, timeout: float, max_acceleration: np.ndarray,
+                 reengage_after: float = 0.5):
         self.solver = solver
         self.mapping = mapping
         self.timeout = float(timeout)
+        self.reengage_after = float(reengage_after)
+        self.last_arrival: float | None = None  # s, arrival of the newest pose followed
         self.max_acceleration = np.asarray(max_acceleration, float)
         self.q_warm: np.ndarray | None = None
         self.hold_q: np.ndarray | None = None
@@ -139,6 +149,7 @@ class HeadController:
         self.mapping.disengage()
         self.hold_q = None
         self.q_warm = None
+        self.last_arrival = None
 
     def fresh(self, pose: HeadPose | None, now: float) -> bool:
         return pose is not None and now - pose.arrival <= self.timeout
@@ -150,6 +161,9 @@ class HeadController:
             return self._hold(q_measured, dq_measured, pose, now)
         T_c = se3(pose.matrix)
         engaged_now = False
+        if (self.mapping.engaged and self.hold_q is not None and self.last_arrival is not None
+                and pose.arrival - self.last_arrival > self.reengage_after):
+            self.mapping.disengage()  # out of a long gap (the headset off, a reconnect): reference afresh
         if not self.mapping.engaged:
             # out of a hold, reference where the neck is coming to rest (it may still be braking
             # towards hold_q): referencing the measured joints would step the command back
@@ -163,10 +177,12 @@ class HeadController:
         solution = self.solver.solve(T_neck, self.q_warm)
         self.solves += 1
         self.solve_seconds.append(solution.seconds)
-        if not np.all(np.isfinite(solution.q)):  # never send it; hold instead
+        if not np.all(np.isfinite(solution.q)):  # never send it; hold, and reference afresh
             self.mapping.disengage()
             return self._hold(q_measured, dq_measured, pose, now)
         self.q_warm = solution.q.copy()
+        self.hold_q = None
+        self.last_arrival = pose.arrival
         if solution.clamped:
             self.clamped_ticks += 1
         self.last = HeadCommand(solution.q.copy(), solution, T_neck, False, engaged_now, now - pose.arrival)
@@ -177,7 +193,6 @@ class HeadController:
             dq = np.zeros_like(q_measured) if dq_measured is None else np.asarray(dq_measured, float)
             g = self.solver
             self.hold_q = np.clip(stopping_point(q_measured, dq, self.max_acceleration), g.lower, g.upper)
-        self.mapping.disengage()
         solution = self.solver.at(self.hold_q)
         age = -1.0 if pose is None else now - pose.arrival
         self.last = HeadCommand(self.hold_q.copy(), solution, solution.achieved, True, False, age)

@@ -81,7 +81,8 @@ class HeadModule(Module):
         except (SolverError, MappingError, RobotModelError) as err:
             raise FatalError(str(err)) from None
         self.group = self.model.groups[self.group_name]
-        self.controller = HeadController(self.solver, self.mapping, float(head.timeout), self.group.max_acceleration)
+        self.controller = HeadController(self.solver, self.mapping, float(head.timeout), self.group.max_acceleration,
+                                         reengage_after=float(head.reengage_after))
         self.segment = head_action_segment(cfg.robot)
         self.representation = self.segment.representation if self.segment is not None else self.solver.name
         if self.representation not in (self.solver.name, "xyz_rot6d"):
