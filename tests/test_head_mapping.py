@@ -332,6 +332,28 @@ def test_a_short_gap_in_the_stream_keeps_the_reference_so_the_camera_stays_with_
             assert ctrl.engagements == 2
 
 
+def test_after_a_tracking_jump_of_the_headset_the_neck_engages_again_where_it_is(rig):
+    """The head's pose jumps (a recentre; the expert's head put back at an episode's reset,
+    where the neck was commanded 0.5 m behind the robot): the pose after it, flagged by the
+    headset client with a new epoch, engages again where the neck is."""
+    name, solver, group = rig
+    T_b_c0 = camera_home(solver, group)
+    looking = headset_pose_for(T_b_c0 * head_turn(0.6, 0.2), B)
+    home = headset_pose_for(T_b_c0, B)
+    for epoch in (0, 1):
+        ctrl = controller(solver, group)
+        q = group.home.copy()
+        for i in range(10):  # engaged while the head looks away, the neck at home
+            q = ctrl.step(i * DT, HeadPose(looking.homogeneous, i * DT, i + 1), pin.SE3.Identity(), group.home).q
+        now = 10 * DT
+        cmd = ctrl.step(now, HeadPose(home.homogeneous, now, 11, epoch), pin.SE3.Identity(), group.home.copy())
+        reach = float(np.max(np.abs(cmd.q - group.home)))
+        if epoch:
+            assert cmd.engaged_now and reach < 1e-3, reach
+        else:
+            assert reach > 0.3, "without it the neck turns by the jump (what the test is for)"
+
+
 def test_after_an_odometry_jump_the_neck_engages_again_where_it_is(rig):
     """A simulated world's reset puts the base 0.43 m back and the neck home while the headset
     streams on: the world target engaged in the old odometry made the neck reach 0.43 m ahead

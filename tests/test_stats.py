@@ -84,10 +84,14 @@ def test_reading_while_another_thread_adds_never_raises():
         assert wait_for(lambda: times.count >= 3, interval=0.001)
         start, reads = times.count, 0
         while (reads < 2000 or times.count < start + 1000) and thread.is_alive():
+            seen = times.count
             rate = times.rate(times.last)
             p50, biggest = times.gaps_ms()
             reads += 1
-            assert 0 < rate <= 1000 + 1e-6, rate
+            assert 0 <= rate <= 1000 + 1e-6, rate
+            # 0 only when the writer added a whole window (64) between the read of `last` and
+            # the window's copy (a GIL switch there: a fresh-clone make test saw it once)
+            assert rate > 0 or times.count - seen >= 64, (rate, times.count - seen)
             assert p50 == pytest.approx(1.0) and biggest == pytest.approx(1.0), (p50, biggest)
     finally:
         stop.set()

@@ -8,6 +8,8 @@ head:
   rate_hz: 60.0
   timeout: 0.1
   reengage_after: 0.5
+  max_head_speed: 2.0
+  max_head_turn_rate: 15.0
   headset_ip: null  # the Vision Pro's address (the Tracking Streamer app shows it); needed with operator=hardware
   basis: [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
   solver: null

@@ -23,7 +23,7 @@ from modpack.angles import wrap
 from modpack.operators.ik import GroupIK
 from modpack.robots.model import RobotModel
 
-RETURN_TIME = 2.5  # s the longest the hands (and the head) take to bring the devices back to the robot's home after a reset
+RETURN_TIME = 2.5  # s the longest the hands take to bring the leader arms back to the robot's home after a reset
 LOOK_AHEAD = 0.5  # s: the walking operator aims where the base will be this much later at its speed now (times walk_gain it must stay below 1: aiming at where a lagging base will be is derivative feedback through a delay, and a gain above 1 on it oscillates whatever the delay: 4 s made the yaw swing ±0.2 rad)
 WALK_MARGIN = (0.05, 0.12)  # m/s, rad/s the operator walks (turns) faster than the base moves at most
 TURN_FIRST = 0.05  # rad: with more yaw than this still to turn the operator turns in place
@@ -179,8 +179,8 @@ class ExpertPlan:
     # -- the plan's run
     def start(self, obs: Observation, hold: bool = False) -> None:
         """A new episode's world: every device goes back to the robot's home pose, where the
-        reset put the follower, as a person brings the leaders and turns the head back before
-        the next take (not at once: the leader arms may still be where the last episode left
+        reset put the follower, as a person brings the leaders back before the next take (the
+        head at once, the hands not: the leader arms may still be where the last episode left
         them, and the follower obeys them). `hold`: the task's first step waits for `release`
         (the recorder opens the episode once the follower is back with the devices, so no
         recorded episode starts with the previous one's swing back)."""
@@ -188,8 +188,12 @@ class ExpertPlan:
         home = {g: np.asarray(self.model.groups[g].home, float) for g in self.arms + [self.head_group]}
         self.hand = {g: Channel(obs.joints[g] if previous is None else previous[g].at(obs.now)) for g in self.arms}
         self.grip = {g: Channel([self.open_width(g)] if previous is None else self.grip[g].at(obs.now)) for g in self.arms}
-        self.neck = Channel(obs.joints[self.head_group] if previous is None else self.neck.at(obs.now))
-        for channel, to in [(self.hand[g], home[g]) for g in self.arms] + [(self.neck, home[self.head_group])]:
+        # The head is put back at once: the reset moved the body and the neck under it, the head
+        # module takes a new reference at that jump (odometry and head tracking jumps), and a
+        # head still turning home after it would turn the camera by its inverse (a second
+        # episode began with the neck at its joint limits).
+        self.neck = Channel(obs.joints[self.head_group] if previous is None else home[self.head_group])
+        for channel, to in [(self.hand[g], home[g]) for g in self.arms]:
             channel.move(obs.now, to, min(RETURN_TIME, self.joint_time(channel, to)))
         for g in self.arms:
             opening = abs(self.open_width(g) - float(self.grip[g].end[0]))

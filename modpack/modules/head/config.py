@@ -17,6 +17,8 @@ class HeadModuleConfig:
     rate_hz: float = 60.0  # Hz, neck target publication; [10, 500]
     timeout: float = 0.1  # s, no headset pose for this long and the neck holds; (0, 2]
     reengage_after: float = 0.5  # s, a gap in the pose stream longer than this re-references the head at the neck's hold (the headset taken off, a reconnect); a shorter gap keeps the reference and the neck picks up where the head is now; 0 re-references after every hold; [0, 60]
+    max_head_speed: float = 2.0  # m/s, the tracked head moving faster than this between two poses is a tracking jump (a recentre, a relocalisation): the neck engages again where it is; (0, 50]
+    max_head_turn_rate: float = 15.0  # rad/s, as max_head_speed for turning (a fast head turn peaks near 6 rad/s); (0, 200]
     headset_ip: Optional[str] = None  # Vision Pro address running the Tracking Streamer app (gRPC port 12345, fixed by the app); no default: operator=hardware needs it, operator=scripted serves a fake headset on loopback
     basis: List[List[float]] = field(default_factory=lambda: [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # B in SO(3): avp-stream head frame (x right, y forward, z up) to camera frame (x forward, y left, z up)
     solver: Optional[str] = None  # neck solver: pitch_yaw | xyz_rot6d; null takes the representation of the robot's head action segment

@@ -13,6 +13,8 @@ neck command, with engage, hold and re-engage.
   base at its arrival baked the base's motion during that delay into every later target (a
   loaded host: 12 mm while walking), and a head turning through a gap shifted the camera's
   yaw for good (0.12 rad).
+- A pose after a tracking jump of the headset (a new HeadPose.epoch: head_jump.py) engages
+  again where the neck is, as after an odometry jump of the base (`rereference`).
 - Otherwise T_neck = mapping.neck(T_c, T_base) is solved, warm-started from the last solution.
 
 T_base is the base pose at the headset pose's arrival (BaseHistory), so the base and head
@@ -132,6 +134,7 @@ class HeadController:
         self.timeout = float(timeout)
         self.reengage_after = float(reengage_after)
         self.last_arrival: float | None = None  # s, arrival of the newest pose followed
+        self.epoch = 0  # the headset's tracking jumps when the reference was taken (HeadPose.epoch)
         self.max_acceleration = np.asarray(max_acceleration, float)
         self.q_warm: np.ndarray | None = None
         self.hold_q: np.ndarray | None = None
@@ -161,6 +164,9 @@ class HeadController:
             return self._hold(q_measured, dq_measured, pose, now)
         T_c = se3(pose.matrix)
         engaged_now = False
+        if pose.epoch != self.epoch:  # the head's tracking jumped: reference afresh, where the neck is
+            self.epoch = pose.epoch
+            self.rereference()
         if (self.mapping.engaged and self.hold_q is not None and self.last_arrival is not None
                 and pose.arrival - self.last_arrival > self.reengage_after):
             self.mapping.disengage()  # out of a long gap (the headset off, a reconnect): reference afresh

@@ -7,7 +7,8 @@ and the library version), then one HandUpdate per tracking frame. Unlike
 `VisionProStreamer`, it reconnects for as long as it runs, never blocks its caller, can be
 stopped, and stamps every pose on arrival so rate and age are known.
 
-A pose that is not finite or not a rotation is dropped and counted.
+A pose that is not finite or not a rotation is dropped and counted. A tracking jump (the head
+faster than `jumps` allows) is counted, and the poses after it carry the new count (`epoch`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import grpc
 import numpy as np
 
 from modpack.modules.head import avp
+from modpack.modules.head.head_jump import HeadJumps
 from modpack.runtime.stats import ArrivalTimes
 
 
@@ -29,6 +31,7 @@ class HeadPose:
     matrix: np.ndarray  # 4x4 head pose T_H_h in avp-stream's frames (Z-up world; x right, y forward, z up)
     arrival: float  # s, monotonic time the pose arrived
     seq: int  # 1, 2, ... counted by this client
+    epoch: int = 0  # tracking jumps before this pose (head_jump.py): a new one asks for a new reference
 
 
 def valid_pose(matrix: np.ndarray) -> bool:
@@ -57,7 +60,7 @@ class HeadsetClient:
     WINDOW = 2048  # arrivals kept for the rate and gap figures
 
     def __init__(self, ip: str, port: int = avp.TRACKING_PORT, reconnect_interval: float = 0.5,
-                 metadata: Optional[Callable[[], list[tuple[str, str]]]] = None):
+                 metadata: Optional[Callable[[], list[tuple[str, str]]]] = None, jumps: Optional[HeadJumps] = None):
         self.ip = ip
         self.port = int(port)
         self.reconnect_interval = float(reconnect_interval)
@@ -70,6 +73,7 @@ class HeadsetClient:
         self._channel: grpc.Channel | None = None
         self._call = None
         self.rejected = 0
+        self.jumps = jumps
         self.connects = 0
         self.state = "connecting"
         self.last_error = ""
@@ -117,7 +121,8 @@ class HeadsetClient:
                 "age_ms": None if age is None else round(age * 1e3, 1),
                 "gap_p50_ms": None if gaps is None else round(gaps[0], 2),
                 "gap_max_ms": None if gaps is None else round(gaps[1], 1),
-                "rejected": self.rejected, "connects": self.connects, "last_error": self.last_error}
+                "rejected": self.rejected, "jumps": 0 if self.jumps is None else self.jumps.count,
+                "connects": self.connects, "last_error": self.last_error}
 
     # -- the stream thread
     def _run(self) -> None:
@@ -133,6 +138,8 @@ class HeadsetClient:
                 metadata = self.metadata() if self.metadata is not None else None
                 self._call = stub.StreamHandUpdates(discovery_request(self.ip), metadata=metadata or None)
                 self.connects += 1
+                if self.jumps is not None:
+                    self.jumps.forget()
                 self.state = "streaming"
                 for update in self._call:
                     self._on_update(update)
@@ -162,6 +169,10 @@ class HeadsetClient:
         if not valid_pose(matrix):
             self.rejected += 1
             return
+        epoch = 0
+        if self.jumps is not None:
+            self.jumps.jumped(matrix, now)
+            epoch = self.jumps.count
         with self._lock:
-            self._latest = HeadPose(matrix, now, self.count + 1)
+            self._latest = HeadPose(matrix, now, self.count + 1, epoch)
             self.arrivals.add(now)

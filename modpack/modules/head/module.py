@@ -31,6 +31,7 @@ from modpack.modules.head.messages import STATUS_STREAM, TARGET_STREAM, HeadStat
 from modpack.modules.head.neck_solvers import SolverError, head_action_segment, make_solver
 from modpack.modules.head.video import HeadVideo, VideoError, head_cameras
 from modpack.modules.module import Module
+from modpack.modules.head.head_jump import HeadJumps
 from modpack.robots.odometry_jump import OdometryJumps
 from modpack.robots.model import RobotModel, RobotModelError
 from modpack.runtime.process import FatalError
@@ -144,8 +145,10 @@ class HeadModule(Module):
                 self.video = HeadVideo(bus, self.cfg.robot, self.head_cfg, self.headset_ip, port).start()
             except VideoError as err:
                 raise FatalError(str(err)) from None
+        jumps = HeadJumps(float(self.head_cfg.max_head_speed), float(self.head_cfg.max_head_turn_rate))
         self.client = HeadsetClient(self.headset_ip, reconnect_interval=float(self.head_cfg.reconnect_interval),
-                                    metadata=self.video.metadata if self.video is not None else None).start()
+                                    metadata=self.video.metadata if self.video is not None else None,
+                                    jumps=jumps).start()
 
     def _on_base_state(self, msg: BaseState) -> None:
         if self.odometry.jumped(msg.pose, msg.stamp):
@@ -324,6 +327,8 @@ class HeadModule(Module):
             parts.append(f"pose {h['rate_hz']:.0f} Hz age {h['age_ms']:.0f} ms")
         if h["poses"] and h["rejected"]:
             parts.append(f"{h['rejected']} poses rejected (not finite or not a rotation)")
+        if h["jumps"]:
+            parts.append(f"{h['jumps']} tracking jump{'s' if h['jumps'] != 1 else ''} re-referenced")
         solve = c.solve_ms()
         if solve is not None:
             parts.append(f"{self.solver.name} {solve[0]:.2f} ms" + (f" (p99 {solve[1]:.2f})" if self.stopped else ""))

@@ -1,0 +1,53 @@
+"""A headset tracking jump: the head pose moving faster than a person's head can between two
+consecutive poses. A Vision Pro recentred (the Digital Crown held), relocalised, or a
+simulated operator whose head is put back at an episode's reset: the reference taken at
+engage pairs the old head pose with the neck, and the neck would be driven by the jump (a
+make test-loaded run: the expert's head went from looking at the basket to home as the world
+reset, and the neck was commanded 0.5 m behind the robot into its joint limits). The head
+module takes a new reference at the pose after the jump instead.
+
+Timed by arrival (the protocol carries no capture time): a burst of poses delayed together
+arrives with ~0 s between them, so a step under LEAST_STEP (a frame's motion of a fast head
+turn at 90 Hz, 6 rad/s: 0.07 rad) is never a jump, whatever its dt.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+# m, rad: the least step between two poses that can be a jump
+LEAST_STEP = (0.05, 0.1)
+
+
+def rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    """rad, the angle of the rotation from R_a to R_b."""
+    cos = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
+    return float(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+class HeadJumps:
+    def __init__(self, max_speed: float, max_turn_rate: float):
+        self.max_speed = float(max_speed)  # m/s, the head moving faster than this is a jump
+        self.max_turn_rate = float(max_turn_rate)  # rad/s, as max_speed for turning
+        self.count = 0  # jumps seen
+        self._before: Optional[tuple[float, np.ndarray]] = None  # (arrival s, 4x4) of the last pose
+
+    def forget(self) -> None:
+        """A new stream (a reconnect): its first pose is no evidence."""
+        self._before = None
+
+    def jumped(self, matrix: np.ndarray, arrival: float) -> bool:
+        before, self._before = self._before, (float(arrival), np.asarray(matrix, float).copy())
+        if before is None:
+            return False
+        moved = float(np.linalg.norm(matrix[:3, 3] - before[1][:3, 3]))
+        turned = rotation_angle(before[1][:3, :3], matrix[:3, :3])
+        if moved < LEAST_STEP[0] and turned < LEAST_STEP[1]:
+            return False
+        dt = max(float(arrival) - before[0], 1e-3)
+        if moved / dt > self.max_speed or turned / dt > self.max_turn_rate:
+            self.count += 1
+            return True
+        return False
