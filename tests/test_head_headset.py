@@ -14,7 +14,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from modpack.modules.head import avp
-from modpack.modules.head.fake_headset import FakeHeadset, FakeHeadsetError, RecordedHead, pick_loopback_address
+from modpack.modules.head.fake_headset import (BODY_EXTRAPOLATION, FakeHeadset, FakeHeadsetError, RecordedHead, body_now,
+                                               pick_loopback_address)
+from modpack.modules.head.head_jump import HeadJumps
 from modpack.modules.head.headset import HeadsetClient
 from modpack.modules.head.module import no_pose_reason
 
@@ -129,6 +131,26 @@ def test_stale_stream_then_dropped_stream_then_restarted_headset(running):
     assert again.streams_opened == 1
 
 
+def test_a_reconnect_and_a_tracking_jump_each_begin_a_new_epoch(running):
+    """The poses after a new stream, and after a jump of the head, carry a new epoch (the head
+    module references afresh on it); the summary counts the jump."""
+    host = pick_loopback_address()
+    head = {"yaw": 0.3}
+    fake = running(FakeHeadset(host, lambda now: pose(head["yaw"]), rate_hz=90.0))
+    client = running(HeadsetClient(host, reconnect_interval=0.1, jumps=HeadJumps(2.0, 15.0, longest_dt=0.1)))
+    assert wait_for(lambda: client.count > 10)
+    first = client.latest().epoch
+    assert first == 1  # the first stream
+    fake.drop_streams()
+    assert wait_for(lambda: client.connects == 2 and client.latest().epoch == 2)
+    head["yaw"] = 0.3 + math.pi / 2  # recentred: a quarter turn from one frame to the next
+    assert wait_for(lambda: client.latest().epoch == 3)
+    assert client.summary(time.monotonic())["jumps"] == 1
+    n = client.count
+    assert wait_for(lambda: client.count > n + 10)
+    assert client.latest().epoch == 3  # steady again: no more jumps
+
+
 @pytest.mark.parametrize("bad", ["nan", "scaled", "zero"])
 def test_bad_poses_are_dropped_and_counted(running, bad):
     host = pick_loopback_address()
@@ -196,3 +218,14 @@ def test_recorded_head_trajectory_is_replayed(tmp_path, running):
         bad = tmp_path / "empty.jsonl"
         bad.write_text("{}\n")
         RecordedHead(bad)
+
+
+def test_the_scripted_body_is_carried_on_with_the_base_velocity():
+    """The scripted headset's body between base states: the last one moved on with its
+    velocity (base frame), for at most BODY_EXTRAPOLATION; nothing before the first."""
+    assert body_now([0.0] * 8, 1.0) is None
+    facing_left = [1.0, 1.0, 2.0, math.pi / 2, 0.5, 0.0, 0.2, 10.0]  # walking forward at 0.5 m/s, turning
+    np.testing.assert_allclose(body_now(facing_left, 10.2), [1.0, 2.1, math.pi / 2 + 0.04], atol=1e-12)
+    far = body_now(facing_left, 10.0 + 5.0)
+    np.testing.assert_allclose(far, [1.0, 2.0 + 0.5 * BODY_EXTRAPOLATION, math.pi / 2 + 0.2 * BODY_EXTRAPOLATION], atol=1e-12)
+    np.testing.assert_allclose(body_now(facing_left, 9.0), facing_left[1:4])  # a state newer than `now`

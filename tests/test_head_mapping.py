@@ -313,10 +313,10 @@ def test_a_short_gap_in_the_stream_keeps_the_reference_so_the_camera_stays_with_
         while t < 1.0:
             i += 1
             in_gap = 0.0 < t < gap
-            pose = None if in_gap and t > 0.0 else HeadPose(headset_pose_for(T_b_c0 * head_turn(yaw(t), 0.0), B).homogeneous,
-                                                             t, i)
             if in_gap:  # the last pose before the gap stays the newest
                 pose = last
+            else:
+                pose = HeadPose(headset_pose_for(T_b_c0 * head_turn(yaw(t), 0.0), B).homogeneous, t, i)
             cmd = ctrl.step(t, pose, pin.SE3.Identity(), q)
             q = cmd.q
             if not in_gap:
@@ -352,6 +352,46 @@ def test_after_a_tracking_jump_of_the_headset_the_neck_engages_again_where_it_is
             assert cmd.engaged_now and reach < 1e-3, reach
         else:
             assert reach > 0.3, "without it the neck turns by the jump (what the test is for)"
+
+
+def test_a_gap_longer_than_reengage_after_references_afresh_at_the_hold(rig):
+    """The default 0.5 s: poses back after 0.6 s (the headset taken off and on) engage again
+    where the neck holds, although the head turned meanwhile; back after 0.4 s they carry on."""
+    name, solver, group = rig
+    T_b_c0 = camera_home(solver, group)
+    for gap, again in ((0.6, True), (0.4, False)):
+        ctrl = controller(solver, group)
+        q = group.home.copy()
+        pose = HeadPose(headset_pose_for(T_b_c0, B).homogeneous, 0.0, 1)
+        for i in range(10):
+            q = ctrl.step(i * DT, HeadPose(pose.matrix, i * DT, i + 1), pin.SE3.Identity(), q).q
+        last = 9 * DT
+        held = ctrl.step(last + 0.2, HeadPose(pose.matrix, last, 10), pin.SE3.Identity(), q)
+        assert held.holding
+        turned = headset_pose_for(T_b_c0 * head_turn(0.4, 0.0), B).homogeneous
+        cmd = ctrl.step(last + gap, HeadPose(turned, last + gap, 11), pin.SE3.Identity(), held.q)
+        moved = float(np.max(np.abs(cmd.q - held.q)))
+        assert cmd.engaged_now is again
+        assert (moved < 1e-4) if again else (moved > 0.1), moved
+
+
+def test_a_new_epoch_during_a_hold_engages_where_the_neck_stops(rig):
+    """A jump flagged while the neck holds (braking at 1 rad/s): the new reference is the
+    stopping point the neck is braking to, so the command does not step back."""
+    name, solver, group = rig
+    T_b_c0 = camera_home(solver, group)
+    ctrl = controller(solver, group)
+    q = group.home.copy()
+    pose = headset_pose_for(T_b_c0, B).homogeneous
+    for i in range(10):
+        q = ctrl.step(i * DT, HeadPose(pose, i * DT, i + 1), pin.SE3.Identity(), q).q
+    velocity = np.full(group.dof, 1.0)
+    held = ctrl.step(0.5, HeadPose(pose, 9 * DT, 10), pin.SE3.Identity(), q, velocity)
+    assert held.holding
+    jumped = headset_pose_for(T_b_c0 * head_turn(1.0, 0.3), B).homogeneous
+    cmd = ctrl.step(0.55, HeadPose(jumped, 0.55, 11, epoch=1), pin.SE3.Identity(), q + 0.02, velocity)
+    assert cmd.engaged_now and not cmd.holding
+    np.testing.assert_allclose(cmd.q, held.q, atol=1e-4)
 
 
 def test_after_an_odometry_jump_the_neck_engages_again_where_it_is(rig):

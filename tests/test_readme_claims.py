@@ -336,7 +336,8 @@ def test_teleop_runs_a_third_party_modules_process(wave_package, port):
 def test_the_scripted_headset_replays_a_tracking_streamer_recording(tmp_path):
     """`modules.head.scripted_recording=tracking.jsonl`: the head module in this process, its
     scripted headset (a child process) replaying the file over gRPC. The recording holds the
-    head still, then turned 0.3 rad and moved 2 cm for half a second each (looped); every
+    head still, then turned 0.08 rad and moved 1 cm for half a second each (looped: a step
+    under the 0.1 rad and 5 cm a tracking jump needs, modules/head/head_jump.py); every
     target the module sends is the camera at engage moved by the recording's motion since
     engage: none, that turn, or its inverse."""
     import json
@@ -356,7 +357,7 @@ def test_the_scripted_headset_replays_a_tracking_streamer_recording(tmp_path):
     module = HeadModule(cfg, bus, "head")
     home = np.asarray(module.group.home, float)
     C0 = module.solver.camera_pose(home)  # the camera at engage: the base at the origin, the neck at home
-    turn = pin.SE3(Rotation.from_euler("z", 0.3).as_matrix(), np.array([0.02, 0.0, 0.0]))
+    turn = pin.SE3(Rotation.from_euler("z", 0.08).as_matrix(), np.array([0.01, 0.0, 0.0]))
     lines = []
     for i in range(30):
         motion = pin.SE3.Identity() if i < 15 else turn  # 0.5 s still, 0.5 s turned

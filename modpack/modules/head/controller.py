@@ -4,17 +4,19 @@ neck command, with engage, hold and re-engage.
 - No fresh pose (none yet, or the newest is older than `timeout`): the neck holds. On the
   way into a hold the target is latched where the neck can stop (measured position plus its
   braking distance at the group's acceleration limit), so it comes to rest without going back.
-- The first fresh pose after a hold engages: T_s is that pose and T_init the camera's world
-  pose now (measured neck, base), so the first command is where the neck already is. A gap in
-  the stream of at most `reengage_after` keeps the reference instead: the neck picks up where
+- The first pose, or the first after a gap in the stream longer than `reengage_after`,
+  engages: T_s is that pose and T_init the camera's world pose where the neck holds (measured
+  neck, base), so the first command is where the neck already is. A shorter gap keeps the
+  reference: the neck picks up where
   the head is now (the bridge's limits slew it there), so the camera stays aligned with the
   head. Re-referencing after every hiccup drifted it: each pose that ends a gap is the one
   most delayed in transit, and the protocol carries no capture time, so pairing it with the
   base at its arrival baked the base's motion during that delay into every later target (a
   loaded host: 12 mm while walking), and a head turning through a gap shifted the camera's
   yaw for good (0.12 rad).
-- A pose after a tracking jump of the headset (a new HeadPose.epoch: head_jump.py) engages
-  again where the neck is, as after an odometry jump of the base (`rereference`).
+- A pose after a tracking jump of the headset or a new stream (a new HeadPose.epoch:
+  head_jump.py) engages again where the neck can stop; after an odometry jump of the base
+  (`rereference`) at the measured neck, since the reset moved it.
 - Otherwise T_neck = mapping.neck(T_c, T_base) is solved, warm-started from the last solution.
 
 T_base is the base pose at the headset pose's arrival (BaseHistory), so the base and head
@@ -164,9 +166,11 @@ class HeadController:
             return self._hold(q_measured, dq_measured, pose, now)
         T_c = se3(pose.matrix)
         engaged_now = False
-        if pose.epoch != self.epoch:  # the head's tracking jumped: reference afresh, where the neck is
+        if pose.epoch != self.epoch:  # the head's tracking jumped, or a new stream: reference afresh
             self.epoch = pose.epoch
-            self.rereference()
+            self.mapping.disengage()
+            self.last_arrival = None
+            self._latch_stop(q_measured, dq_measured)  # where the neck can stop: no step back
         if (self.mapping.engaged and self.hold_q is not None and self.last_arrival is not None
                 and pose.arrival - self.last_arrival > self.reengage_after):
             self.mapping.disengage()  # out of a long gap (the headset off, a reconnect): reference afresh
@@ -194,11 +198,15 @@ class HeadController:
         self.last = HeadCommand(solution.q.copy(), solution, T_neck, False, engaged_now, now - pose.arrival)
         return self.last
 
-    def _hold(self, q_measured, dq_measured, pose, now) -> HeadCommand:
+    def _latch_stop(self, q_measured, dq_measured) -> None:
+        """hold_q: where the neck can stop (measured position plus its braking distance), once."""
         if self.hold_q is None:
             dq = np.zeros_like(q_measured) if dq_measured is None else np.asarray(dq_measured, float)
             g = self.solver
             self.hold_q = np.clip(stopping_point(q_measured, dq, self.max_acceleration), g.lower, g.upper)
+
+    def _hold(self, q_measured, dq_measured, pose, now) -> HeadCommand:
+        self._latch_stop(q_measured, dq_measured)
         solution = self.solver.at(self.hold_q)
         age = -1.0 if pose is None else now - pose.arrival
         self.last = HeadCommand(self.hold_q.copy(), solution, solution.achieved, True, False, age)

@@ -403,11 +403,28 @@ class RecordedHead:
 
 
 # -- child process for operator=scripted --------------------------------------------------
+# the shared body array: valid flag, base pose (x m, y m, yaw rad, odometry frame), its
+# velocity (vx m/s, vy m/s, wz rad/s, base frame) and when it was written (monotonic s)
+BODY_FIELDS = ("valid", "x", "y", "yaw", "vx", "vy", "wz", "written")
+BODY_EXTRAPOLATION = 0.5  # s, the longest the body is carried on from its last state
+
+
+def body_now(values, now: float) -> Optional[tuple[float, float, float]]:
+    """The scripted body's pose at `now`: the last base state carried on with its velocity. A
+    person's head does not wait for the bus: held at the last state, a module whose bus
+    thread a loaded host starved sent a head that stood still, then jumped with the base (a
+    tracking jump, re-referenced)."""
+    valid, x, y, yaw, vx, vy, wz, written = values
+    if not valid:
+        return None
+    dt = min(max(now - written, 0.0), BODY_EXTRAPOLATION)
+    c, s = np.cos(yaw), np.sin(yaw)
+    return (x + (c * vx - s * vy) * dt, y + (s * vx + c * vy) * dt, yaw + wz * dt)
 def run_scripted_headset(spec: dict, body, stats, ready, stop) -> None:
     """Serve a scripted head on spec["host"]:12345 until `stop` (a pipe's reading end) has a
     message or an end, or the parent dies.
 
-    `body` is a shared array [valid, x, y, yaw] the head module fills from state/base; `stats`
+    `body` is a shared array (BODY_FIELDS) the head module fills from state/base; `stats`
     a shared array [poses sent, streams, video frames received, video rate Hz].
     """
     # Ctrl-C, or a SIGTERM to the whole group (`timeout`, a service manager), reaches us too:
@@ -418,8 +435,8 @@ def run_scripted_headset(spec: dict, body, stats, ready, stop) -> None:
 
     def body_pose():
         with body.get_lock():
-            valid, x, y, yaw = body[:]
-        return (x, y, yaw) if valid else None
+            values = body[:]
+        return body_now(values, time.monotonic())
 
     follow = None
     try:

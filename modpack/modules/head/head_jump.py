@@ -8,7 +8,13 @@ module takes a new reference at the pose after the jump instead.
 
 Timed by arrival (the protocol carries no capture time): a burst of poses delayed together
 arrives with ~0 s between them, so a step under LEAST_STEP (a frame's motion of a fast head
-turn at 90 Hz, 6 rad/s: 0.07 rad) is never a jump, whatever its dt.
+turn at 90 Hz, 6 rad/s: 0.07 rad) is never a jump, whatever its dt. Across a gap in the
+stream the step is judged as if at most `longest_dt` had passed (the head module's timeout):
+a recentre of pi rad after a 0.25 s stall is 12.6 rad/s over the stall, under the limit, and
+the head module keeps its reference through such a gap. What this costs: a head turning
+faster than max_turn_rate x longest_dt (1.5 rad) through a gap, or frames the app dropped
+arriving bunched with the next, can read as a jump; a jump re-references where the neck is,
+which is what every gap did before gaps kept the reference.
 """
 
 from __future__ import annotations
@@ -28,9 +34,10 @@ def rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
 
 
 class HeadJumps:
-    def __init__(self, max_speed: float, max_turn_rate: float):
+    def __init__(self, max_speed: float, max_turn_rate: float, longest_dt: float = 0.1):
         self.max_speed = float(max_speed)  # m/s, the head moving faster than this is a jump
         self.max_turn_rate = float(max_turn_rate)  # rad/s, as max_speed for turning
+        self.longest_dt = float(longest_dt)  # s, the most time a step is judged over (a gap counts as this)
         self.count = 0  # jumps seen
         self._before: Optional[tuple[float, np.ndarray]] = None  # (arrival s, 4x4) of the last pose
 
@@ -46,7 +53,7 @@ class HeadJumps:
         turned = rotation_angle(before[1][:3, :3], matrix[:3, :3])
         if moved < LEAST_STEP[0] and turned < LEAST_STEP[1]:
             return False
-        dt = max(float(arrival) - before[0], 1e-3)
+        dt = min(max(float(arrival) - before[0], 1e-3), self.longest_dt)
         if moved / dt > self.max_speed or turned / dt > self.max_turn_rate:
             self.count += 1
             return True

@@ -8,7 +8,8 @@ and the library version), then one HandUpdate per tracking frame. Unlike
 stopped, and stamps every pose on arrival so rate and age are known.
 
 A pose that is not finite or not a rotation is dropped and counted. A tracking jump (the head
-faster than `jumps` allows) is counted, and the poses after it carry the new count (`epoch`).
+faster than `jumps` allows) is counted; the poses after a jump or a reconnect carry a new
+`epoch` (the headset's world origin may have moved), and the head module references afresh.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ class HeadPose:
     matrix: np.ndarray  # 4x4 head pose T_H_h in avp-stream's frames (Z-up world; x right, y forward, z up)
     arrival: float  # s, monotonic time the pose arrived
     seq: int  # 1, 2, ... counted by this client
-    epoch: int = 0  # tracking jumps before this pose (head_jump.py): a new one asks for a new reference
+    epoch: int = 0  # streams opened plus tracking jumps (head_jump.py) before this pose: a new one asks for a new reference
 
 
 def valid_pose(matrix: np.ndarray) -> bool:
@@ -169,10 +170,10 @@ class HeadsetClient:
         if not valid_pose(matrix):
             self.rejected += 1
             return
-        epoch = 0
+        epoch = self.connects
         if self.jumps is not None:
             self.jumps.jumped(matrix, now)
-            epoch = self.jumps.count
+            epoch += self.jumps.count
         with self._lock:
             self._latest = HeadPose(matrix, now, self.count + 1, epoch)
             self.arrivals.add(now)

@@ -5,8 +5,9 @@ Per tick (head.rate_hz): the newest headset pose (headset.py) and the base pose 
 arrival (state/base) go through the paper's mapping (mapping.py) and the robot's neck
 solver (neck_solvers.py, chosen by the robot's head action representation); the command is
 published on cmd/<head group> and, with what it reaches, on head/target (the head action
-for the recorder). No pose for head.timeout: the neck holds; the next fresh pose
-re-references. With operator=scripted the module starts a scripted headset (a child
+for the recorder). No pose for head.timeout: the neck holds; poses back within
+head.reengage_after carry on through the same reference, the first after a longer gap, a
+reconnect or a tracking jump of the headset re-references. With operator=scripted the module starts a scripted headset (a child
 process serving avp-stream's gRPC protocol, fake_headset.py) and connects to it like to the
 real one.
 """
@@ -24,7 +25,7 @@ import pinocchio as pin
 from modpack.bus import keys
 from modpack.bus.messages import BaseState, JointCommand, JointState
 from modpack.modules.head.controller import BaseHistory, HeadController
-from modpack.modules.head.fake_headset import FakeHeadsetError, pick_loopback_address, run_scripted_headset
+from modpack.modules.head.fake_headset import BODY_FIELDS, FakeHeadsetError, pick_loopback_address, run_scripted_headset
 from modpack.modules.head.headset import HeadsetClient
 from modpack.modules.head.mapping import HeadMapping, MappingError, xyz_rot6d
 from modpack.modules.head.messages import STATUS_STREAM, TARGET_STREAM, HeadStatus, HeadTarget
@@ -99,7 +100,7 @@ class HeadModule(Module):
         self.client: HeadsetClient | None = None
         self.video: HeadVideo | None = None
         self.child = None
-        self.body = None  # operator=scripted: [valid, x, y, yaw] of the scripted body, shared with the child
+        self.body = None  # operator=scripted: the scripted body, shared with the child (fake_headset.BODY_FIELDS)
         self.headset_ip = str(head.headset_ip or "")  # operator=scripted: the fake headset's, once it runs
         self.ready_at: float | None = None
         self._next_status = 0.0
@@ -129,7 +130,7 @@ class HeadModule(Module):
             # twice the base's own limits: a state faster than that is a jump, not a drive
             self.odometry = OdometryJumps(2 * float(b.max_linear_velocity), 2 * float(b.max_angular_velocity))
         if self.scripted:
-            self.body = mp.get_context("spawn").Array("d", 4)
+            self.body = mp.get_context("spawn").Array("d", len(BODY_FIELDS))
         if self.has_base:
             bus.subscribe(keys.BASE_STATE, BaseState, self._on_base_state)
         self.cmd_pub = bus.publisher(keys.command_stream(self.group_name), JointCommand)
@@ -145,7 +146,8 @@ class HeadModule(Module):
                 self.video = HeadVideo(bus, self.cfg.robot, self.head_cfg, self.headset_ip, port).start()
             except VideoError as err:
                 raise FatalError(str(err)) from None
-        jumps = HeadJumps(float(self.head_cfg.max_head_speed), float(self.head_cfg.max_head_turn_rate))
+        jumps = HeadJumps(float(self.head_cfg.max_head_speed), float(self.head_cfg.max_head_turn_rate),
+                          longest_dt=float(self.head_cfg.timeout))
         self.client = HeadsetClient(self.headset_ip, reconnect_interval=float(self.head_cfg.reconnect_interval),
                                     metadata=self.video.metadata if self.video is not None else None,
                                     jumps=jumps).start()
@@ -157,7 +159,10 @@ class HeadModule(Module):
         self.base_history.add(time.monotonic(), msg.stamp, msg.pose, msg.velocity)
         if self.body is not None:  # the scripted operator's body is where the base is
             with self.body.get_lock():
-                self.body[:] = [1.0, float(msg.pose[0]), float(msg.pose[1]), float(msg.pose[2])]
+                velocity = np.asarray(msg.velocity, float)
+                if velocity.shape != (3,) or not np.all(np.isfinite(velocity)):
+                    velocity = np.zeros(3)
+                self.body[:] = [1.0, *(float(v) for v in msg.pose), *(float(v) for v in velocity), time.monotonic()]
 
     def _start_scripted_headset(self) -> None:
         ctx = mp.get_context("spawn")
