@@ -18,6 +18,15 @@ from modpack.angles import wrap
 LEAST_STEP = (0.05, 0.1)
 
 
+def is_jump(moved: float, turned: float, dt: float, max_speed: float, max_turn_rate: float) -> bool:
+    """A step of `moved` m and `turned` rad in `dt` s: more than LEAST_STEP, and faster than
+    max_speed (m/s) or max_turn_rate (rad/s). Shared by the base's odometry and the headset's
+    tracking (modpack/modules/head/head_jump.py)."""
+    if moved < LEAST_STEP[0] and turned < LEAST_STEP[1]:
+        return False
+    return moved / dt > max_speed or turned / dt > max_turn_rate
+
+
 class OdometryJumps:
     def __init__(self, max_speed: float, max_turn_rate: float):
         self.max_speed = float(max_speed)  # m/s, faster than this between two states is a jump
@@ -36,10 +45,7 @@ class OdometryJumps:
             return False
         moved = float(np.hypot(*(pose[:2] - before[1][:2])))
         turned = abs(wrap(float(pose[2] - before[1][2])))
-        if moved < LEAST_STEP[0] and turned < LEAST_STEP[1]:
-            return False
-        dt = float(stamp) - before[0]
-        if moved / dt > self.max_speed or turned / dt > self.max_turn_rate:
+        if is_jump(moved, turned, float(stamp) - before[0], self.max_speed, self.max_turn_rate):
             self.count += 1
             return True
         return False

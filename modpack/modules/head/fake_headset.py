@@ -420,6 +420,8 @@ def body_now(values, now: float) -> Optional[tuple[float, float, float]]:
     dt = min(max(now - written, 0.0), BODY_EXTRAPOLATION)
     c, s = np.cos(yaw), np.sin(yaw)
     return (x + (c * vx - s * vy) * dt, y + (s * vx + c * vy) * dt, yaw + wz * dt)
+
+
 def run_scripted_headset(spec: dict, body, stats, ready, stop) -> None:
     """Serve a scripted head on spec["host"]:12345 until `stop` (a pipe's reading end) has a
     message or an end, or the parent dies.

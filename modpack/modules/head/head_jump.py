@@ -7,7 +7,8 @@ reset, and the neck was commanded 0.5 m behind the robot into its joint limits).
 module takes a new reference at the pose after the jump instead.
 
 Timed by arrival (the protocol carries no capture time): a burst of poses delayed together
-arrives with ~0 s between them, so a step under LEAST_STEP (a frame's motion of a fast head
+arrives with ~0 s between them, so a step under the shared LEAST_STEP (5 cm, 0.1 rad:
+modpack/robots/odometry_jump.py; a frame's motion of a fast head
 turn at 90 Hz, 6 rad/s: 0.07 rad) is never a jump, whatever its dt. Across a gap in the
 stream the step is judged as if at most `longest_dt` had passed (the head module's timeout):
 a recentre of pi rad after a 0.25 s stall is 12.6 rad/s over the stall, under the limit, and
@@ -23,14 +24,8 @@ from typing import Optional
 
 import numpy as np
 
-# m, rad: the least step between two poses that can be a jump
-LEAST_STEP = (0.05, 0.1)
-
-
-def rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
-    """rad, the angle of the rotation from R_a to R_b."""
-    cos = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
-    return float(np.arccos(np.clip(cos, -1.0, 1.0)))
+from modpack.modules.head.mapping import angle_between
+from modpack.robots.odometry_jump import is_jump
 
 
 class HeadJumps:
@@ -50,11 +45,9 @@ class HeadJumps:
         if before is None:
             return False
         moved = float(np.linalg.norm(matrix[:3, 3] - before[1][:3, 3]))
-        turned = rotation_angle(before[1][:3, :3], matrix[:3, :3])
-        if moved < LEAST_STEP[0] and turned < LEAST_STEP[1]:
-            return False
+        turned = angle_between(before[1][:3, :3], matrix[:3, :3])
         dt = min(max(float(arrival) - before[0], 1e-3), self.longest_dt)
-        if moved / dt > self.max_speed or turned / dt > self.max_turn_rate:
+        if is_jump(moved, turned, dt, self.max_speed, self.max_turn_rate):
             self.count += 1
             return True
         return False

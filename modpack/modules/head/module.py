@@ -7,9 +7,9 @@ solver (neck_solvers.py, chosen by the robot's head action representation); the 
 published on cmd/<head group> and, with what it reaches, on head/target (the head action
 for the recorder). No pose for head.timeout: the neck holds; poses back within
 head.reengage_after carry on through the same reference, the first after a longer gap, a
-reconnect or a tracking jump of the headset re-references. With operator=scripted the module starts a scripted headset (a child
-process serving avp-stream's gRPC protocol, fake_headset.py) and connects to it like to the
-real one.
+reconnect or a tracking jump of the headset re-references. With operator=scripted the
+module starts a scripted headset (a child process serving avp-stream's gRPC protocol,
+fake_headset.py) and connects to it like to the real one.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import pinocchio as pin
 from modpack.bus import keys
 from modpack.bus.messages import BaseState, JointCommand, JointState
 from modpack.modules.head.controller import BaseHistory, HeadController
+from modpack.modules.head.head_jump import HeadJumps
 from modpack.modules.head.fake_headset import BODY_FIELDS, FakeHeadsetError, pick_loopback_address, run_scripted_headset
 from modpack.modules.head.headset import HeadsetClient
 from modpack.modules.head.mapping import HeadMapping, MappingError, xyz_rot6d
@@ -32,7 +33,6 @@ from modpack.modules.head.messages import STATUS_STREAM, TARGET_STREAM, HeadStat
 from modpack.modules.head.neck_solvers import SolverError, head_action_segment, make_solver
 from modpack.modules.head.video import HeadVideo, VideoError, head_cameras
 from modpack.modules.module import Module
-from modpack.modules.head.head_jump import HeadJumps
 from modpack.robots.odometry_jump import OdometryJumps
 from modpack.robots.model import RobotModel, RobotModelError
 from modpack.runtime.process import FatalError
