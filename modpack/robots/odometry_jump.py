@@ -18,13 +18,20 @@ from modpack.angles import wrap
 LEAST_STEP = (0.05, 0.1)
 
 
+def too_fast(moved: float, turned: float, dt: float, max_speed: float, max_turn_rate: float) -> bool:
+    """A walk of `moved` m and a turn of `turned` rad in `dt` s, faster than max_speed (m/s) or
+    max_turn_rate (rad/s). The phone's tracker uses it as it is: its poses are timed on the
+    phone's own XR clock, so a burst of delayed poses keeps its spacing."""
+    return moved / dt > max_speed or turned / dt > max_turn_rate
+
+
 def is_jump(moved: float, turned: float, dt: float, max_speed: float, max_turn_rate: float) -> bool:
-    """A step of `moved` m and `turned` rad in `dt` s: more than LEAST_STEP, and faster than
-    max_speed (m/s) or max_turn_rate (rad/s). Shared by the base's odometry and the headset's
-    tracking (modpack/modules/head/head_jump.py)."""
+    """too_fast, for a step of more than LEAST_STEP: a stream timed on arrival (or republished
+    faster than it is measured) bunches small steps up. Shared by the base's odometry and the
+    headset's tracking (modpack/modules/head/head_jump.py)."""
     if moved < LEAST_STEP[0] and turned < LEAST_STEP[1]:
         return False
-    return moved / dt > max_speed or turned / dt > max_turn_rate
+    return too_fast(moved, turned, dt, max_speed, max_turn_rate)
 
 
 class OdometryJumps:

@@ -26,7 +26,7 @@ import numpy as np
 
 from modpack.modules.base.frames import PhoneGeometry, Pose, Reference, heading, operator_pose, wrap
 from modpack.modules.base.protocol import PoseSample
-from modpack.robots.odometry_jump import OdometryJumps
+from modpack.robots.odometry_jump import OdometryJumps, too_fast
 
 WAITING = "waiting for phone"
 STALE = "stale: holding"
@@ -73,12 +73,9 @@ class OperatorTracker:
         if not dt > 0:
             dt = sample.arrival - before.arrival
         dt = max(dt, 1e-3)
-        return self._too_fast(float(np.linalg.norm((operator.p - pose_before.p)[:2])),
-                              abs(wrap(heading(operator.R) - heading(pose_before.R))), dt)
-
-    def _too_fast(self, moved: float, turned: float, dt: float) -> bool:
-        """Faster than max_speed or max_turn_rate: a walk of `moved` m, a turn of `turned` rad in dt s."""
-        return moved / dt > self.max_speed or turned / dt > self.max_turn_rate
+        return too_fast(float(np.linalg.norm((operator.p - pose_before.p)[:2])),
+                        abs(wrap(heading(operator.R) - heading(pose_before.R))), dt,
+                        self.max_speed, self.max_turn_rate)
 
     def update(self, now: float, sample: Optional[PoseSample], base_pose: Optional[np.ndarray],
                base_stamp: Optional[float] = None) -> TrackerOutput:

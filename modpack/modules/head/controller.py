@@ -50,6 +50,21 @@ class HeadCommand:
     pose_age: float  # s, age of the pose used; -1 when none
 
 
+def planar(values) -> np.ndarray | None:
+    """A base pose (x, y, yaw) or velocity as three finite floats; None if it is not one."""
+    try:
+        v = np.asarray(values, float)
+    except (TypeError, ValueError):
+        return None
+    return v.copy() if v.shape == (3,) and np.all(np.isfinite(v)) else None
+
+
+def planar_velocity(values) -> np.ndarray:
+    """A base state's velocity; zero where it has none, or a malformed one."""
+    v = None if values is None else planar(values)
+    return np.zeros(3) if v is None else v
+
+
 class BaseHistory:
     """Recent base states, to ask where the base was at a given local time.
 
@@ -76,12 +91,10 @@ class BaseHistory:
             self._add(arrival, stamp, pose, velocity)
 
     def _add(self, arrival: float, stamp: float, pose, velocity=None) -> None:
-        pose = np.asarray(pose, float)
-        velocity = np.zeros(3) if velocity is None else np.asarray(velocity, float)
-        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        pose = planar(pose)
+        if pose is None:
             return
-        if velocity.shape != (3,) or not np.all(np.isfinite(velocity)):
-            velocity = np.zeros(3)
+        velocity = planar_velocity(velocity)
         stamp = arrival if stamp <= 0 else float(stamp)
         self._offsets.append(arrival - stamp)
         self.offset = min(self._offsets)

@@ -24,7 +24,7 @@ import pinocchio as pin
 
 from modpack.bus import keys
 from modpack.bus.messages import BaseState, JointCommand, JointState
-from modpack.modules.head.controller import BaseHistory, HeadController
+from modpack.modules.head.controller import BaseHistory, HeadController, planar, planar_velocity
 from modpack.modules.head.head_jump import HeadJumps
 from modpack.modules.head.fake_headset import BODY_FIELDS, FakeHeadsetError, pick_loopback_address, run_scripted_headset
 from modpack.modules.head.headset import HeadsetClient
@@ -157,12 +157,11 @@ class HeadModule(Module):
             self.base_history = BaseHistory()  # (no base pose interpolated across the jump)
             self._odometry_jumped = True
         self.base_history.add(time.monotonic(), msg.stamp, msg.pose, msg.velocity)
-        if self.body is not None:  # the scripted operator's body is where the base is
+        pose = planar(msg.pose)
+        if self.body is not None and pose is not None:  # the scripted operator's body is where the base is
+            velocity = planar_velocity(msg.velocity)
             with self.body.get_lock():
-                velocity = np.asarray(msg.velocity, float)
-                if velocity.shape != (3,) or not np.all(np.isfinite(velocity)):
-                    velocity = np.zeros(3)
-                self.body[:] = [1.0, *(float(v) for v in msg.pose), *(float(v) for v in velocity), time.monotonic()]
+                self.body[:] = [1.0, *pose.tolist(), *velocity.tolist(), time.monotonic()]
 
     def _start_scripted_headset(self) -> None:
         ctx = mp.get_context("spawn")
