@@ -35,7 +35,7 @@ def segment_sources(action_cfg, streams: list[str] | None) -> list[SegmentSource
         src, dim = str(seg.source), int(seg.dim)
         if src == "base":
             found = SegmentSource(seg.name, keys.BASE_COMMAND, ("x", "y", "yaw"), dim)
-        elif src == "head_pose" or (streams is not None and HEAD_TARGET in streams and seg.representation in ("xyz_rot6d", "pitch_yaw")
+        elif src == "head_pose" or (streams is not None and HEAD_TARGET in streams and seg.representation == "xyz_rot6d"
                                     and keys.command_stream(src) not in streams):
             found = SegmentSource(seg.name, HEAD_TARGET, ("action",), dim)
         elif src.endswith(".gripper"):

@@ -90,8 +90,11 @@ def _action_names(cfg, dim: int) -> list[str]:
     names = []
     for seg in OmegaConf.select(cfg, "robot.action") or []:
         n = int(seg.dim)
-        joints = OmegaConf.select(cfg, f"robot.groups.{seg.source}.joints") if seg.representation == "joints" else None
-        parts = REPRESENTATION_NAMES.get(str(seg.representation), list(joints or []))
+        # A segment whose source is a joint group holds that group's joint positions (cmd/<group>),
+        # whatever its representation says the joints stand for: rby1m's pitch_yaw neck records
+        # [head_0 (pan), head_1 (tilt)], not [pitch, yaw].
+        joints = OmegaConf.select(cfg, f"robot.groups.{seg.source}.joints") if seg.representation != "gripper" else None
+        parts = list(joints) if joints else REPRESENTATION_NAMES.get(str(seg.representation), [])
         if n == 1:
             names.append(str(seg.name))
         elif len(parts) == n:
