@@ -53,6 +53,7 @@ class TrainingData:
         except DatasetError as err:
             raise PolicyError(str(err)) from None
         wanted = [str(o) for o in cfg.policy.outcomes]
+        self.relabelled: list[str] = []  # a resumed split's episodes whose outcome policy.outcomes no longer takes
         chosen = [ep for ep in episodes if outcome_name(ep) in wanted]
         if split is not None:
             names = set(split["train"]) | set(split["val"])
@@ -60,7 +61,10 @@ class TrainingData:
             if gone:
                 raise PolicyError(f"{self.path}: the run was trained on {', '.join(gone[:3])}, which the dataset no "
                                   f"longer holds: set train.out to start another run")
-            chosen = [ep for ep in episodes if ep.name in names]
+            # an episode labelled since (modpack data label ... discard) leaves the resumed run
+            self.relabelled = sorted(f"{ep.name} ({outcome_name(ep)})" for ep in episodes
+                                     if ep.name in names and outcome_name(ep) not in wanted)
+            chosen = [ep for ep in chosen if ep.name in names]
         if not chosen:
             have = sorted({outcome_name(ep) for ep in episodes})
             raise PolicyError(f"{self.path}: no committed episode with an outcome in policy.outcomes={wanted} "
@@ -76,6 +80,10 @@ class TrainingData:
         if split is not None:
             val = set(split["val"])
             self.split = Split([s for s in samples if s.name not in val], [s for s in samples if s.name in val])
+            if not self.split.train:
+                raise PolicyError(f"{self.path}: every training episode of the resumed run is labelled outside "
+                                  f"policy.outcomes={wanted} now ({', '.join(self.relabelled[:3])}): set train.out "
+                                  f"to start another run")
         else:
             self.split = split_episodes(samples, float(cfg.policy.val_fraction), int(cfg.policy.seed))
 
