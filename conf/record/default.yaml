@@ -16,7 +16,7 @@ unattended_outcome: success   # outcome of episodes recorded with episodes=N
 settle_time: 1.0       # s, before the first unattended episode; [0, 60]
 reset_settle_tolerance: 0.05  # rad (m for the base), in sim an episode opens after a reset once the follower is this close to the commands; [0.001, 1]
 reset_settle_timeout: 20.0    # s the longest that wait lasts before the episode opens anyway; 0: no wait; [0, 600]
-close_timeout: 10.0    # s a closing writer may go without progress before the recorder gives up on it; (0, 600]
+close_timeout: 10.0    # s a closing writer may go without progress (a write finished, its threads running or waiting for a CPU) before the recorder gives up on it; (0, 600]
 stop_on_success: true  # in sim, an unattended episode ends once the task's success check holds success_hold s
 success_hold: 2.0      # s; [0, 60]
 stop_limit: 600.0      # s the longest a stop waits for writers that still write what they hold; [close_timeout, 3600]

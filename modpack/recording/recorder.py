@@ -24,6 +24,7 @@ from modpack.recording.metadata import episode_metadata
 from modpack.recording.reset_settle import ResetSettle
 from modpack.recording.sim_episodes import SimEpisodes
 from modpack.runtime.process import FatalError, LoopProcess
+from modpack.runtime.thread_activity import ActivityWatch
 from modpack.bus.reports import to_json
 
 STATUS_PERIOD = 0.25  # s between status reports
@@ -54,6 +55,7 @@ class Recorder(LoopProcess):
         self.writer_heard: dict[str, float] = {}  # monotonic time each writer last reported progress
         self.writer_progress: dict[str, tuple] = {}
         self.writer_alive: dict[str, bool] = {}
+        self.activity = ActivityWatch()  # the writers' working threads, seen from here
         self.state = "idle"  # idle | recording | closing | done
         self.episode: Optional[str] = None
         self.path: Optional[Path] = None
@@ -140,6 +142,8 @@ class Recorder(LoopProcess):
         if self.state in ("recording", "closing") and now >= self._next_send:
             self._send_event()
             self._next_send = now + RESEND_PERIOD
+        if self.state in ("recording", "closing"):
+            self._watch_writers(now)
         if self.state == "closing" and (self._writers_closed() or self._writers_silent(now)):
             self._finalize()
         if self.state == "idle":
@@ -235,10 +239,19 @@ class Recorder(LoopProcess):
     def _writers_closed(self) -> bool:
         return all(self._closed_by(n) or not self.writer_alive.get(n, True) for n in self.writer_names)
 
+    def _watch_writers(self, now: float) -> None:
+        """A closing writer whose working threads ran or waited for a CPU since the last look is
+        getting on, whether or not it finished a write or got the CPU to say so."""
+        for name in self.writer_names:
+            report = self.writer_reports.get(name, {})
+            if not self._closed_by(name) and self.activity.active(name, report.get("pid"), report.get("work_threads")):
+                self.writer_heard[name] = now
+
     def _writers_silent(self, now: float) -> bool:
         """Every writer that has not closed the episode has made no progress (a zarr write
-        finished, its state) for record.close_timeout: one that still writes is
-        waited for (on a loaded host one stream's flush can take seconds; it gets done later)."""
+        finished, its state, its working threads running or waiting for a CPU) for
+        record.close_timeout: one that still writes is waited for (on a loaded host one
+        stream's flush can take seconds; it gets done later). One that hangs is not."""
         waiting = [n for n in self.writer_names if not self._closed_by(n) and self.writer_alive.get(n, True)]
         timeout = float(self.rcfg.close_timeout)
         return now >= self._close_deadline and all(now - self.writer_heard.get(n, 0.0) > timeout for n in waiting)

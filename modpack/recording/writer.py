@@ -8,6 +8,7 @@ the main recorder's `open` and this writer hearing of it are not lost.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections import deque
@@ -17,6 +18,7 @@ from typing import Optional
 from modpack.recording.messages import EPISODE_STREAM, WRITER_PREFIX, EpisodeEvent, WriterStatus
 from modpack.recording.stream_writer import StreamWriteError, StreamWriter
 from modpack.runtime.process import LoopProcess, import_target
+from modpack.runtime.thread_activity import work_threads
 from modpack.bus.reports import to_json
 
 PREBUFFER = 1.0  # s of arrivals kept while no episode is open
@@ -168,7 +170,9 @@ class Writer(LoopProcess):
         with self._lock:  # the loop and the report thread both publish
             now = time.monotonic()
             report = {"writer": self.name, "episode": self.episode, "state": self.state, "error": self.error,
-                      "closed": list(self.closed), "writes": self.writes, "streams": self._stream_report(now)}
+                      "closed": list(self.closed), "writes": self.writes, "streams": self._stream_report(now),
+                      # whose threads the recorder may watch for work getting on (runtime/thread_activity.py)
+                      "pid": os.getpid(), "work_threads": work_threads()}
             if self.state == "closed":
                 report["health"] = self.last_health
             self.status_pub.put(WriterStatus(report=to_json(report)))
