@@ -113,8 +113,32 @@ def test_actions_are_the_commands_interpolated_at_the_anchors(episode):
     w = (s.anchors[k] - t[j]) / (t[j + 1] - t[j])
     names = [a.name for a in spec.actions]
     at = sum(a.dim for a in spec.actions[: names.index("left_arm")])
-    assert np.allclose(s.actions[k, at:at + 6], (1 - w) * cmd[j] + w * cmd[j + 1])
+    assert np.allclose(s.actions[k, 0, at:at + 6], (1 - w) * cmd[j] + w * cmd[j + 1])
     assert spec.action_dim == 26
+
+
+def test_a_chunk_is_the_commands_one_step_apart_from_its_anchor_across_a_camera_stall(tmp_path):
+    """Deploy plays a chunk's row k at t_obs + k / rate_hz. The rows were the commands at the
+    next anchors: across a 0.5 s stall of the head camera, one step of the chunk spanned the
+    whole gap, and a policy would learn that motion five times too fast."""
+    cfg = compose(["robot=arx5", "task=cloth"])
+    path = write_dataset(tmp_path / "cloth", cfg, episodes=1, seconds=3.0, camera_gap=(1.0, 1.5))
+    ep = Dataset(path).episodes()[0]
+    spec = observation_spec(cfg)
+    s = episode_samples(ep, spec)
+    from modpack.datasets.sync import read_times
+
+    k = int(np.argmax(np.diff(s.anchors)))  # the anchor before the stall
+    assert s.anchors[k + 1] - s.anchors[k] > 0.45
+    t = read_times(ep, "cmd/left_arm")
+    cmd = ep.read("cmd/left_arm", ["position"])["position"]
+    names = [a.name for a in spec.actions]
+    at = sum(a.dim for a in spec.actions[: names.index("left_arm")])
+    chunk = s.sample(k, 2, spec.horizon)["action"][:, at:at + 6]
+    want = np.stack([np.interp(s.anchors[k] + np.arange(spec.horizon) / spec.rate_hz, t, cmd[:, j]) for j in range(6)], axis=1)
+    assert np.allclose(chunk, want, atol=1e-6)
+    at_next_anchor = np.array([np.interp(s.anchors[k + 1], t, cmd[:, j]) for j in range(6)])
+    assert not np.allclose(chunk[1], at_next_anchor, atol=1e-3)
 
 
 def test_a_sample_pads_its_edges_and_makes_the_base_relative(episode):
@@ -124,13 +148,13 @@ def test_a_sample_pads_its_edges_and_makes_the_base_relative(episode):
     first = s.sample(0, 2, 16)
     assert list(first["obs_rows"]) == [0, 0]
     last = s.sample(len(s) - 1, 2, 16)
-    assert np.allclose(last["action"][-1], last["action"][0])  # padded with the last anchor
+    assert np.allclose(last["action"][-1], last["action"][0])  # the last command holds past the last anchor
     k = 2
     assert k + 16 <= len(s)
     mid = s.sample(k, 2, 16)
-    rel = interpolate.relative_se2(s.actions[k:k + 16, :3], s.base_pose[k])
+    rel = interpolate.relative_se2(s.actions[k, :, :3], s.base_pose[k])
     assert np.allclose(mid["action"][:, :3], rel, atol=1e-6)
-    assert np.allclose(mid["action"][:, 3:], s.actions[k:k + 16, 3:], atol=1e-6)  # the rest absolute
+    assert np.allclose(mid["action"][:, 3:], s.actions[k, :, 3:], atol=1e-6)  # the rest absolute
 
 
 def test_a_missing_stream_is_named(episode, tmp_path):
@@ -170,7 +194,7 @@ def test_the_command_anchor_takes_the_base_target_last_commanded_at_each_anchor(
     assert np.abs(s.base_pose - measured.base_pose).max() > 1e-3  # not the measured pose
     assert np.array_equal(s.actions, measured.actions)  # the targets themselves are the same
     k = 2
-    rel = interpolate.relative_se2(s.actions[k:k + 16, :3], s.base_pose[k])
+    rel = interpolate.relative_se2(s.actions[k, :, :3], s.base_pose[k])
     assert np.allclose(s.sample(k, 2, 16)["action"][:, :3], rel, atol=1e-6)
 
 

@@ -146,19 +146,18 @@ class EpisodeSamples:
     proprio: np.ndarray  # N x P
     torque: np.ndarray  # N x arms x torque_history x joints (empty when not observed)
     base_pose: np.ndarray  # N x 3, the base pose (x, y, yaw) at each anchor its base action is relative to
-    actions: np.ndarray  # N x action_dim, at each anchor; the base segment absolute
+    actions: np.ndarray  # N x horizon x action_dim: anchor i's chunk, at anchor i + k / rate_hz; the base segment absolute
     base_slice: slice | None = None  # where the base segment sits in an action
 
     def __len__(self) -> int:
         return len(self.anchors)
 
     def sample(self, i: int, n_obs: int, horizon: int) -> dict[str, np.ndarray]:
-        """Sample i: observation rows (history, padded with row 0) and the action chunk (padded
-        with the last row), the base segment made relative to the base pose at anchor i."""
+        """Sample i: observation rows (history, padded with row 0) and the action chunk, the
+        base segment made relative to the base pose at anchor i."""
         n = len(self.anchors)
         obs_rows = observation_rows(n, i, n_obs)
-        act_rows = np.clip(np.arange(i, i + horizon), 0, n - 1)
-        actions = self.actions[act_rows].copy()
+        actions = self.actions[i, np.clip(np.arange(horizon), 0, self.actions.shape[1] - 1)]  # (a copy)
         if self.base_slice is not None:
             actions[:, self.base_slice] = interpolate.relative_se2(actions[:, self.base_slice], self.base_pose[i])
         return {"obs_rows": obs_rows, "proprio": self.proprio[obs_rows], "torque": self.torque[obs_rows],
@@ -286,15 +285,25 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
     seen = observe(spec, clocks, read, anchors)
     frames, proprio, torque, base_pose = seen.frames, seen.proprio, seen.torque, seen.base_pose
 
+    # Each anchor's chunk is the commands at anchor + k / rate_hz, the times deploy plays its rows
+    # at (a chunk's row k at t_obs + k dt): not at the next anchors, which a stall of the head
+    # camera spaces wider (a 0.5 s gap of frames would teach a motion five times too fast).
+    # Past the episode's last anchor the last command holds.
+    times = np.minimum(chunk_times(anchors, spec.rate_hz, spec.horizon), anchors[-1]).reshape(-1)
     parts, base_slice, at = [], None, 0
     for seg in spec.actions:
         values = np.concatenate([read(seg.stream, c).reshape(len(clocks[seg.stream]), -1) for c in seg.columns], axis=1)
         if values.shape[1] != seg.dim:
             raise DatasetError(f"{ep.name}: action segment '{seg.name}' has {values.shape[1]} values in "
                                f"{seg.stream}, robot.action says {seg.dim}")
-        parts.append(interpolate.interpolate(seg.representation, clocks[seg.stream], values, anchors))
+        parts.append(interpolate.interpolate(seg.representation, clocks[seg.stream], values, times))
         if seg.relative_to_base:
             base_slice = slice(at, at + seg.dim)
         at += seg.dim
-    actions = np.concatenate(parts, axis=1)
+    actions = np.concatenate(parts, axis=1).reshape(len(anchors), spec.horizon, at)
     return EpisodeSamples(ep.name, anchors, frames, proprio, torque, base_pose, actions, base_slice)
+
+
+def chunk_times(anchors: np.ndarray, rate_hz: float, horizon: int) -> np.ndarray:
+    """N x horizon: the times of each anchor's chunk rows, one 1 / rate_hz apart from it."""
+    return np.asarray(anchors, float)[:, None] + np.arange(horizon)[None, :] / float(rate_hz)

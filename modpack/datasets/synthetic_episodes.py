@@ -36,8 +36,9 @@ def _sweep(t: np.ndarray | float, k: int, phase: float, period: float) -> np.nda
 
 def write_episode(dataset: Path, cfg, seconds: float, seed: int, outcome: str = "success",
                   width: int = 64, height: int = 48, state_hz: float = 100.0, camera_hz: float = 30.0,
-                  period: float = 4.0) -> Path:
-    """One committed episode of every stream `cfg`'s robot records, `seconds` long."""
+                  period: float = 4.0, camera_gap: tuple[float, float] | None = None) -> Path:
+    """One committed episode of every stream `cfg`'s robot records, `seconds` long.
+    `camera_gap`: (from, to) s into the episode in which no camera captures (a stalled renderer)."""
     rng = np.random.default_rng(seed)
     phase = float(rng.uniform(0, 2 * np.pi))
     ep = layout.create_episode(dataset, layout.next_episode_name(dataset), {
@@ -88,6 +89,8 @@ def write_episode(dataset: Path, cfg, seconds: float, seed: int, outcome: str = 
         camera = SyntheticCamera(width, height, seed=c, depth=bool(cam.depth))
         for i in range(int(seconds * camera_hz) + 1):
             t = t0 + i / camera_hz + 0.003 * c
+            if camera_gap is not None and camera_gap[0] < t - t0 < camera_gap[1]:
+                continue
             look = 0.25 * float(_sweep(t, c, phase, period))
             put(keys.camera_stream(name), CameraFrame(capture_stamp=t, image=camera.render(look, 0.5 * look)), i + 1, t)
             if cam.depth:

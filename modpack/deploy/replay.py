@@ -3,8 +3,9 @@
 `modpack deploy --replay EPISODE` runs this process where the policy process would run: the
 same observation buffers, the same staleness checks, the same decoder and chunk player. For
 each request it answers the chunk a perfect imitation of the episode would give, taken from
-the training samples (`datasets.samples.episode_samples`): the actions at the anchors from
-the request's time in the episode on, the base segment relative to the recorded base pose
+the training samples (`datasets.samples.episode_samples`): the chunk of the anchor at the
+request's time in the episode (its commands one 1 / rate_hz step apart from there on), the
+base segment relative to the recorded base pose
 there, made absolute from the base pose observed now, as a trained policy's is (with
 `policy.base_anchor=command`, both are the base target commanded: recorded, and sent now).
 
