@@ -141,6 +141,17 @@ def test_a_chunk_is_the_commands_one_step_apart_from_its_anchor_across_a_camera_
     assert not np.allclose(chunk[1], at_next_anchor, atol=1e-3)
 
 
+def test_samples_end_where_the_first_observed_stream_ends():
+    """A stream cut short (its writer died 30 s into a 100 s episode) would otherwise repeat its
+    last sample at every later anchor: proprioception frozen against a moving camera."""
+    from modpack.datasets.samples import observed_span
+
+    clocks = {"camera/head": np.arange(0.0, 100.0, 1 / 30), "state/left_arm": np.arange(0.5, 30.0, 0.002),
+              "state/base": np.arange(0.2, 100.0, 0.01), "cmd/left_arm": np.arange(0.0, 100.0, 0.002)}
+    start, stop = observed_span(clocks, {"camera/head", "state/left_arm", "state/base"})
+    assert start == 0.5 and np.isclose(stop, clocks["state/left_arm"][-1])
+
+
 def test_a_sample_pads_its_edges_and_makes_the_base_relative(episode):
     cfg, ep = episode
     spec = observation_spec(cfg)

@@ -248,6 +248,13 @@ def _require(ep: Episode, stream: str, what: str) -> None:
                            f"(it has: {', '.join(ep.streams)})")
 
 
+def observed_span(clocks: dict[str, np.ndarray], observed) -> tuple[float, float]:
+    """(start, stop) s on the common clock in which every observed stream has samples: an
+    observation exists only from the moment each has one, and one past a stream's last sample
+    would repeat it as if the robot had frozen (a writer that died, a stream cut short)."""
+    return max(float(clocks[s][0]) for s in observed), min(float(clocks[s][-1]) for s in observed)
+
+
 def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
     """Synchronise one recorded episode to the spec's anchors."""
     anchor_stream = keys.camera_stream(spec.anchor)
@@ -268,9 +275,9 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
     if base:
         observed.add(keys.BASE_STATE)
     clocks = {s: sync.read_times(ep, s) for s in observed | {anchor_stream} | {a.stream for a in spec.actions}}
-    # an observation exists only from the moment every observed stream has a sample
-    start = max(float(clocks[s][0]) for s in observed)
+    start, stop = observed_span(clocks, observed)
     anchors = anchor_times(clocks[anchor_stream], spec.rate_hz, start)
+    anchors = anchors[anchors <= stop]
     if len(anchors) < 2:
         raise DatasetError(f"{ep.name}: fewer than two head-camera frames after every stream started "
                            f"(at {spec.rate_hz:g} Hz)")
