@@ -390,6 +390,24 @@ def test_deploy_takes_what_the_policy_was_trained_on_and_refuses_an_override_aga
     adopt_trained(compose(["robot=arx5", "task=cloth", *user]), trained, user)
 
 
+def test_deploy_refuses_a_robot_config_that_lays_the_observation_out_otherwise():
+    """The checkpoint holds the proprioception's size, not its order: a robot config whose
+    groups were reordered since training fed the policy left for right without an error."""
+    from omegaconf import OmegaConf
+
+    from modpack.deploy.plan import adopt_trained
+
+    trained = OmegaConf.create(OmegaConf.to_container(compose(["robot=arx5", "task=cloth"])))
+    groups = OmegaConf.to_container(trained.robot.groups)
+    order = list(groups)
+    left, right = order.index("left_arm"), order.index("right_arm")
+    order[left], order[right] = order[right], order[left]
+    trained.robot.groups = OmegaConf.create({name: groups[name] for name in order})
+    with pytest.raises(DeployError, match=r"proprioception has state/right_arm/position where robot arx5's config now has state/left_arm/position"):
+        adopt_trained(compose(["robot=arx5", "task=cloth"]), trained, [])
+    adopt_trained(compose(["robot=arx5", "task=cloth"]), compose(["robot=arx5", "task=cloth"]), [])  # the same layout
+
+
 def test_deploy_may_sample_in_fewer_ddim_steps_than_training():
     from modpack.deploy.plan import adopt_trained
 

@@ -13,6 +13,7 @@ import re
 from typing import Sequence
 
 from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from modpack.deploy.commands import DeployError
 from modpack.deploy.messages import CHUNK_STREAM, PLAYER_STREAM, ActionChunk, PlayerState
@@ -80,6 +81,34 @@ def adopt_trained(cfg, trained_cfg, user: Sequence[str]) -> None:
         OmegaConf.update(cfg, key, OmegaConf.select(trained_cfg, key), merge=True)
     for key, value in chosen.items():
         OmegaConf.update(cfg, key, value, merge=True)
+    _same_observation(cfg, trained_cfg)
+
+
+def _same_observation(cfg, trained_cfg) -> None:
+    """The policy's inputs laid out as in training: the proprioception's order comes from
+    robot.groups and the clock from the robot's cameras, which a robot config edited since (two
+    groups swapped) changes without changing a size; DeployError names the difference."""
+    from modpack.datasets.reader import DatasetError
+    from modpack.datasets.samples import observation_spec
+
+    try:
+        mine, theirs = observation_spec(cfg), observation_spec(trained_cfg)
+    except (DatasetError, OmegaConfBaseException):
+        return  # the run's own checks say what is missing (a checkpoint older than a field: its size check)
+    for what, a, b in (("proprioception", mine.proprio, theirs.proprio), ("image inputs", mine.images, theirs.images),
+                       ("clock camera", mine.anchor, theirs.anchor), ("torque input", mine.torque, theirs.torque)):
+        if a != b:
+            a, b = _parts(a), _parts(b)
+            k = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
+            theirs, mine = (b[k] if k < len(b) else "nothing"), (a[k] if k < len(a) else "nothing")
+            raise DeployError(f"the checkpoint's {what} has {theirs} where robot {cfg.robot.name}'s config now has "
+                              f"{mine} (input {k + 1} of {len(b)}): deploy with the robot config it was trained with")
+
+
+def _parts(value) -> list[str]:
+    """A layout's inputs by name: streams (and columns) in order."""
+    items = value if isinstance(value, tuple) else (value,)
+    return ["/".join(v) if isinstance(v, tuple) else getattr(v, "stream", str(v)) for v in items]
 
 
 def _first_difference(key: str, mine, theirs) -> tuple[str, object, object]:
