@@ -179,6 +179,17 @@ def test_a_missing_stream_is_named(episode, tmp_path):
         episode_samples(ep, observation_spec(bad))
 
 
+@given(st.lists(st.floats(0, 100, allow_nan=False), min_size=1, max_size=40))
+@settings(max_examples=200, deadline=None)
+def test_increasing_always_returns_rising_times(stamps):
+    """A stamp that goes back (a sender restarted) left later samples out of order: [0, 1, 0.5,
+    0.7, 2] kept 0.7 after 1, and np.interp read garbage from it."""
+    t = np.asarray(stamps)
+    kept, values = interpolate.increasing(t, np.arange(len(t)))
+    assert np.all(np.diff(kept) > 0) and np.array_equal(kept, t[values])
+    assert kept[-1] == t.max() and kept[0] == t[0]
+
+
 def test_a_repeated_stamp_is_not_an_error():
     t = np.array([0.0, 1.0, 1.0, 2.0])
     v = np.array([[0.0], [1.0], [5.0], [2.0]])

@@ -23,9 +23,11 @@ def preceding(times: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.nd
 
 
 def increasing(times: np.ndarray, values):
-    """The samples whose stamps rise (a repeated stamp keeps its first sample)."""
+    """The samples whose stamps rise past every stamp before them (a repeated stamp keeps its
+    first sample; a stamp that went back, and those after it up to where the stream was, are
+    dropped), so the times returned always increase."""
     times = np.asarray(times, float)
-    keep = np.r_[True, np.diff(times) > 0] if len(times) else np.zeros(0, bool)
+    keep = np.r_[True, times[1:] > np.maximum.accumulate(times)[:-1]] if len(times) else np.zeros(0, bool)
     return times[keep], values[keep]
 
 
