@@ -168,6 +168,20 @@ def test_a_sample_pads_its_edges_and_makes_the_base_relative(episode):
     assert np.allclose(mid["action"][:, 3:], s.actions[k, :, 3:], atol=1e-6)  # the rest absolute
 
 
+def test_a_row_that_is_not_finite_is_named_not_trained_on(tmp_path):
+    """A field that changes shape mid-episode is stored as NaN in that row; one NaN made the
+    normaliser's range, and every loss after it, NaN."""
+    import zarr
+
+    cfg = compose(["robot=arx5", "task=cloth"])
+    path = write_dataset(tmp_path / "cloth", cfg, episodes=1, seconds=2.0)
+    ep = Dataset(path).episodes()[0]
+    position = zarr.open_array(str(ep.path / "state" / "left_arm" / "position"), mode="r+")
+    position[90:130] = np.nan  # (0.4 s: some anchors read it)
+    with pytest.raises(DatasetError, match=f"{ep.name}: its proprioception holds values that are not finite"):
+        episode_samples(Dataset(path).episodes()[0], observation_spec(cfg))
+
+
 def test_a_missing_stream_is_named(episode, tmp_path):
     cfg, ep = episode
     spec = observation_spec(compose(["robot=arx5", "task=box", "task.cameras=[head]"]))

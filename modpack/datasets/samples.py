@@ -308,6 +308,14 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
             base_slice = slice(at, at + seg.dim)
         at += seg.dim
     actions = np.concatenate(parts, axis=1).reshape(len(anchors), spec.horizon, at)
+    for what, values in (("proprioception", proprio), ("torque input", torque), ("base pose", base_pose),
+                         ("actions", actions)):
+        if not np.all(np.isfinite(values)):
+            # a row stored as NaN (a field that changed shape: the stream's health counts
+            # shape_changes) would make the normaliser, and every loss after it, NaN
+            raise DatasetError(f"{ep.name}: its {what} holds values that are not finite (see its streams' "
+                               f"shape_changes in modpack data check); modpack data label {ep.name} discard "
+                               f"trains without it")
     return EpisodeSamples(ep.name, anchors, frames, proprio, torque, base_pose, actions, base_slice)
 
 
