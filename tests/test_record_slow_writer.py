@@ -45,7 +45,7 @@ def test_a_finished_zarr_write_is_progress_while_the_rows_stay_the_same(tmp_path
 def test_a_closing_writer_that_keeps_writing_is_not_silent(tmp_path):
     rec = _recorder(tmp_path)
     rec.episode = "episode_000001"
-    rec._close_deadline = 0.0
+    rec._close_deadline, rec.until = 0.0, time.monotonic()
     rec._on_writer(_report(writes=1, written=0))
     heard = rec.writer_heard["writer-state"]
     timeout = float(rec.rcfg.close_timeout)

@@ -79,17 +79,44 @@ def test_a_thread_that_computes_is_active_and_one_that_sleeps_or_is_stopped_is_n
     assert not ActivityWatch().active("none", None, None)
 
 
-def test_the_working_threads_are_the_loop_and_zarrs_not_the_others():
+def test_the_working_threads_are_the_loop_and_zarrs_not_the_others(tmp_path):
+    """The threads a real zarr write runs on (its codecs and file writes go to asyncio's default
+    pool, "asyncio_N", unless zarr's threading.max_workers is set) are watched; a status thread
+    is not."""
+    import numpy as np
+    import zarr
+    from zarr.codecs import Crc32cCodec, ZstdCodec
+
+    a = zarr.create_array(store=str(tmp_path / "a"), shape=(1000, 7), chunks=(100, 7), shards=(500, 7),
+                          dtype="float64", compressors=[ZstdCodec(level=3), Crc32cCodec()])
+    a[:300] = np.ones((300, 7))
     started = threading.Event()
     other = threading.Thread(target=started.wait, name="writer-status", daemon=True)
-    pool = threading.Thread(target=started.wait, name="zarr_pool_0", daemon=True)
     other.start()
-    pool.start()
     try:
-        ids = work_threads()
-        assert threading.main_thread().native_id in ids and pool.native_id in ids and other.native_id not in ids
+        ids = set(work_threads())
+        zarrs = [t for t in threading.enumerate() if t.name.startswith(("asyncio_", "zarr"))]
+        assert any(t.name.startswith("asyncio_") or t.name.startswith("zarr_pool") for t in zarrs), zarrs
+        assert threading.main_thread().native_id in ids and {t.native_id for t in zarrs} <= ids
+        assert other.native_id not in ids
     finally:
         started.set()
+
+
+def test_activity_too_slow_for_one_look_adds_up_over_many(monkeypatch):
+    """A writer mostly blocked on a slow disk runs a fraction of a millisecond between two
+    looks at 20 Hz; over a second it has run many."""
+    import modpack.runtime.thread_activity as activity
+
+    total = [0.0]
+    monkeypatch.setattr(activity, "thread_activity", lambda pid, tids: total[0])
+    watch = ActivityWatch()
+    assert not watch.active("w", 1, [1])
+    seen = []
+    for _ in range(20):
+        total[0] += 0.0003
+        seen.append(watch.active("w", 1, [1]))
+    assert sum(seen) >= 5 and not all(seen)
 
 
 def _report(pid, tids) -> WriterStatus:
@@ -104,7 +131,7 @@ def test_the_recorder_waits_for_a_closing_writer_only_while_its_threads_work(tmp
     rec = Recorder(cfg, bus=None, name="recorder", options={"writers": ["writer-state"], "streams": ["leader/left_arm"]})
     child, tid = _child() if working else _child("sleep")
     try:
-        rec.episode, rec.state, rec._close_deadline = "episode_000001", "closing", 0.0
+        rec.episode, rec.state, rec._close_deadline, rec.until = "episode_000001", "closing", 0.0, time.monotonic()
         rec._on_writer(_report(child.pid, [tid]))  # one report, then nothing: the writer has no CPU to send more
         rec._watch_writers(time.monotonic())  # (the recorder looks from the episode's start)
         time.sleep(0.1)
@@ -119,3 +146,54 @@ def test_the_recorder_waits_for_a_closing_writer_only_while_its_threads_work(tmp
         assert silent is not working
     finally:
         _stop(child)
+
+
+def test_a_writer_that_looks_busy_forever_is_given_up_on_at_the_stop_limit(tmp_path):
+    """A writer spinning in a bug keeps its threads on a CPU: the close still ends, at
+    record.stop_limit after the episode's end."""
+    cfg = compose(["robot=arx5", "task=cloth", f"record.root={tmp_path}", "record.close_timeout=0.3",
+                   "record.stop_limit=1.0"])
+    rec = Recorder(cfg, bus=None, name="recorder", options={"writers": ["writer-state"], "streams": ["leader/left_arm"]})
+    child, tid = _child()
+    try:
+        rec.episode, rec.state, rec._close_deadline = "episode_000001", "closing", 0.0
+        rec.until = time.monotonic()
+        rec._on_writer(_report(child.pid, [tid]))
+        rec._watch_writers(time.monotonic())
+        ends, silent_at = time.monotonic() + 30.0, None
+        while time.monotonic() < ends and silent_at is None:
+            now = time.monotonic()
+            rec._watch_writers(now)
+            if rec._writers_silent(now):
+                silent_at = now - rec.until
+            time.sleep(0.05)
+        assert silent_at is not None and silent_at >= 1.0, silent_at
+    finally:
+        _stop(child)
+
+
+@pytest.mark.parametrize("working", [True, False])
+def test_a_stop_with_an_episode_closing_waits_while_the_writer_works(tmp_path, working):
+    """The stop path (Ctrl-C, the end of a run) waits as the episode's close does."""
+    from modpack.recording import layout
+
+    cfg = compose(["robot=arx5", "task=cloth", f"record.root={tmp_path}", "record.close_timeout=0.3",
+                   "record.stop_limit=3.0"])
+    rec = Recorder(cfg, bus=None, name="recorder", options={"writers": ["writer-state"], "streams": ["leader/left_arm"]})
+    rec._send_event = lambda: None  # (no bus here)
+    rec._publish_status = lambda now: None
+    ds = layout.dataset_dir(tmp_path, "cloth")
+    layout.open_dataset(ds, "cloth")
+    rec.path = layout.create_episode(ds, "episode_000001", {})
+    child, tid = _child() if working else _child("sleep")
+    try:
+        rec.episode, rec.state, rec.until = "episode_000001", "closing", time.monotonic()
+        rec._close_deadline = rec.until + 0.3
+        rec._on_writer(_report(child.pid, [tid]))
+        started = time.monotonic()
+        rec.teardown()
+        took = time.monotonic() - started
+    finally:
+        _stop(child)
+    assert rec.state == "idle" and rec.done[-1]["committed"] is False  # given up on, in the end
+    assert (took >= 2.9) if working else (took < 2.5), took

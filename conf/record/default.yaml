@@ -19,4 +19,4 @@ reset_settle_timeout: 20.0    # s the longest that wait lasts before the episode
 close_timeout: 10.0    # s a closing writer may go without progress (a write finished, its threads running or waiting for a CPU) before the recorder gives up on it; (0, 600]
 stop_on_success: true  # in sim, an unattended episode ends once the task's success check holds success_hold s
 success_hold: 2.0      # s; [0, 60]
-stop_limit: 600.0      # s the longest a stop waits for writers that still write what they hold; [close_timeout, 3600]
+stop_limit: 600.0      # s the longest a stop, or an episode's close, waits for writers that still write what they hold; [close_timeout, 3600]

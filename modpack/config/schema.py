@@ -263,7 +263,7 @@ class RecordConfig:
     close_timeout: float = 10.0  # s a writer may go without progress (a zarr write finished, or its writing threads running or waiting for a CPU) while it closes an episode before the recorder gives up on it; one still writing is waited for; (0, 600]
     stop_on_success: bool = True  # in simulation, an unattended episode (episodes=N) ends once the task's success check has held for success_hold s, so a demonstration has no idle tail
     success_hold: float = 2.0  # s the success check must hold before an unattended episode ends on it; [0, 60]
-    stop_limit: float = 600.0  # s the longest a stop (Ctrl-C, the end of the run) waits for the writers and the recorder to write what they hold while they still make progress; then they are killed and the episode is left to recovery; [close_timeout, 3600]
+    stop_limit: float = 600.0  # s the longest a stop (Ctrl-C, the end of the run) waits for the writers and the recorder to write what they hold while they still make progress, and the longest the recorder waits for busy writers to close an episode; then they are killed (or given up on) and the episode is left to recovery; [close_timeout, 3600]
 
 
 # --------------------------------------------------------------------------- operator

@@ -251,9 +251,12 @@ class Recorder(LoopProcess):
         """Every writer that has not closed the episode has made no progress (a zarr write
         finished, its state, its working threads running or waiting for a CPU) for
         record.close_timeout: one that still writes is waited for (on a loaded host one
-        stream's flush can take seconds; it gets done later). One that hangs is not."""
+        stream's flush can take seconds; it gets done later), up to record.stop_limit after the
+        episode's end. One that hangs is not."""
         waiting = [n for n in self.writer_names if not self._closed_by(n) and self.writer_alive.get(n, True)]
         timeout = float(self.rcfg.close_timeout)
+        if now - self.until > float(self.rcfg.stop_limit):
+            return True  # the longest any close may take, however busy a writer looks (one spinning in a bug)
         return now >= self._close_deadline and all(now - self.writer_heard.get(n, 0.0) > timeout for n in waiting)
 
     def _check_disk(self, now: float) -> None:
@@ -330,6 +333,7 @@ class Recorder(LoopProcess):
         heard = dict(self.writer_heard)
         while not (self._writers_closed() or self._writers_silent(time.monotonic())):
             self._send_event()
+            self._watch_writers(time.monotonic())
             if self.writer_heard != heard:  # a writer got on with it: the supervisor waits for us too
                 heard = dict(self.writer_heard)
                 self.teardown_progress()

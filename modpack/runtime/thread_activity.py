@@ -15,9 +15,11 @@ from __future__ import annotations
 import threading
 from typing import Iterable, Optional
 
-#: threads of a writer process that do its writing: the loop, zarr's event loop and its pool
+#: threads of a writer process that do its writing: the loop, zarr's event loop, and the pool
+#: its codecs and file writes run in (asyncio's default executor, "asyncio_N"; zarr's own,
+#: "zarr_poolN", where `threading.max_workers` is set)
 WORK_THREAD_NAMES = ("MainThread", "zarr_io")
-WORK_THREAD_PREFIXES = ("zarr_pool",)
+WORK_THREAD_PREFIXES = ("asyncio_", "zarr_pool")
 
 
 def work_threads(names: Iterable[str] = WORK_THREAD_NAMES, prefixes: Iterable[str] = WORK_THREAD_PREFIXES) -> list[int]:
@@ -43,14 +45,15 @@ def thread_activity(pid: int, tids: Iterable[int]) -> Optional[float]:
 
 
 class ActivityWatch:
-    """Per worker: did its working threads run or wait for a CPU since the last look?"""
+    """Per worker: have its working threads run or waited for a CPU for LEAST since the
+    activity last counted? (Counted from there, not from the last look: a writer mostly blocked
+    on a slow disk gathers its milliseconds over many looks.)"""
 
-    #: s of activity between two looks that count as work getting on: a thread that only wakes
-    #: to find nothing to do (a timer, a signal) uses microseconds
+    #: s of activity that count as work getting on
     LEAST = 0.001
 
     def __init__(self) -> None:
-        self._last: dict[str, float] = {}
+        self._counted: dict[tuple[str, int], float] = {}
 
     def active(self, name: str, pid: Optional[int], tids: Optional[Iterable[int]]) -> bool:
         if not pid or not tids:
@@ -58,5 +61,9 @@ class ActivityWatch:
         now = thread_activity(pid, tids)
         if now is None:
             return False
-        before, self._last[name] = self._last.get(name), now
-        return before is not None and now - before >= self.LEAST
+        key = (name, int(pid))  # a restarted worker starts afresh
+        before = self._counted.setdefault(key, now)
+        if now - before >= self.LEAST:
+            self._counted[key] = now
+            return True
+        return False
