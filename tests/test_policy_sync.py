@@ -152,6 +152,23 @@ def test_samples_end_where_the_first_observed_stream_ends():
     assert start == 0.5 and np.isclose(stop, clocks["state/left_arm"][-1])
 
 
+def test_an_episode_whose_state_stream_was_cut_short_samples_only_while_it_ran(tmp_path):
+    import zarr
+
+    cfg = compose(["robot=arx5", "task=cloth"])
+    path = write_dataset(tmp_path / "cloth", cfg, episodes=1, seconds=3.0)
+    ep = Dataset(path).episodes()[0]
+    from modpack.datasets.sync import read_times
+
+    whole = episode_samples(ep, observation_spec(cfg))
+    group = zarr.open_group(str(ep.path / "state" / "left_arm"), mode="r+")
+    group.attrs["rows"] = 150  # its writer died 1.5 s in (100 Hz): the rows after are not data
+    ep = Dataset(path).episodes()[0]
+    cut = episode_samples(ep, observation_spec(cfg))
+    last = read_times(ep, "state/left_arm")[-1]
+    assert cut.anchors[-1] <= last < whole.anchors[-1] and len(cut) < len(whole)
+
+
 def test_a_sample_pads_its_edges_and_makes_the_base_relative(episode):
     cfg, ep = episode
     spec = observation_spec(cfg)

@@ -5,13 +5,16 @@ downsampled to `task.obs_rate_hz`: each anchor is a real head-camera capture sta
 anchor the policy observes what the robot measured at or before it (`interpolate.preceding`:
 the frames of the task's cameras, the joint and gripper states, the joint-effort history);
 nothing captured after the anchor. The actions are what the operator commanded (`cmd/*` and
-the head module's `head/target`), interpolated at the anchors by their representation (linear,
-SLERP for orientations); the base action is relative to the base's measured pose at the
+the head module's `head/target`), interpolated by their representation (linear, SLERP for
+orientations) at the anchor and every 1 / obs_rate_hz after it: the times deploy plays a
+chunk's rows at. The base action is relative to the base's measured pose at the
 observation's anchor (or, with `policy.base_anchor=command`, to the base target last
 commanded at it), everything else absolute.
 
-A sample i holds the observations of anchors i-n_obs+1 .. i and the actions of anchors
-i .. i+horizon-1; both are padded at the episode's edges with its first or last anchor.
+A sample i holds the observations of anchors i-n_obs+1 .. i (padded with the first anchor
+at the episode's start) and the chunk of anchor i, `policy.horizon` rows (past the episode's
+last anchor its last command holds). Samples lie where every stream has samples: from the
+latest first sample to the earliest last one.
 Nothing here imports torch: deploy builds its observations with the same functions.
 """
 
@@ -146,7 +149,7 @@ class EpisodeSamples:
     proprio: np.ndarray  # N x P
     torque: np.ndarray  # N x arms x torque_history x joints (empty when not observed)
     base_pose: np.ndarray  # N x 3, the base pose (x, y, yaw) at each anchor its base action is relative to
-    actions: np.ndarray  # N x horizon x action_dim: anchor i's chunk, at anchor i + k / rate_hz; the base segment absolute
+    actions: np.ndarray  # N x horizon x action_dim, float32: anchor i's chunk, at anchor i + k / rate_hz; the base segment absolute
     base_slice: slice | None = None  # where the base segment sits in an action
 
     def __len__(self) -> int:
@@ -157,7 +160,9 @@ class EpisodeSamples:
         base segment made relative to the base pose at anchor i."""
         n = len(self.anchors)
         obs_rows = observation_rows(n, i, n_obs)
-        actions = self.actions[i, np.clip(np.arange(horizon), 0, self.actions.shape[1] - 1)]  # (a copy)
+        if horizon > self.actions.shape[1]:
+            raise ValueError(f"a chunk of {horizon} rows was asked of samples built with {self.actions.shape[1]}")
+        actions = self.actions[i, :horizon].astype(np.float64)  # (a copy)
         if self.base_slice is not None:
             actions[:, self.base_slice] = interpolate.relative_se2(actions[:, self.base_slice], self.base_pose[i])
         return {"obs_rows": obs_rows, "proprio": self.proprio[obs_rows], "torque": self.torque[obs_rows],
@@ -248,11 +253,12 @@ def _require(ep: Episode, stream: str, what: str) -> None:
                            f"(it has: {', '.join(ep.streams)})")
 
 
-def observed_span(clocks: dict[str, np.ndarray], observed) -> tuple[float, float]:
-    """(start, stop) s on the common clock in which every observed stream has samples: an
-    observation exists only from the moment each has one, and one past a stream's last sample
-    would repeat it as if the robot had frozen (a writer that died, a stream cut short)."""
-    return max(float(clocks[s][0]) for s in observed), min(float(clocks[s][-1]) for s in observed)
+def observed_span(clocks: dict[str, np.ndarray], streams) -> tuple[float, float]:
+    """(start, stop) s on the common clock in which every one of `streams` has samples: an
+    observation exists only from the moment each observed stream has one, and past a stream's
+    last sample every anchor would repeat it, as if the robot had frozen or the operator had
+    let go (a writer that died, a stream cut short)."""
+    return max(float(clocks[s][0]) for s in streams), min(float(np.max(clocks[s])) for s in streams)
 
 
 def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
@@ -275,12 +281,12 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
     if base:
         observed.add(keys.BASE_STATE)
     clocks = {s: sync.read_times(ep, s) for s in observed | {anchor_stream} | {a.stream for a in spec.actions}}
-    start, stop = observed_span(clocks, observed)
+    start, stop = observed_span(clocks, observed | {a.stream for a in spec.actions})
     anchors = anchor_times(clocks[anchor_stream], spec.rate_hz, start)
     anchors = anchors[anchors <= stop]
     if len(anchors) < 2:
-        raise DatasetError(f"{ep.name}: fewer than two head-camera frames after every stream started "
-                           f"(at {spec.rate_hz:g} Hz)")
+        raise DatasetError(f"{ep.name}: fewer than two head-camera frames (at {spec.rate_hz:g} Hz) while every "
+                           f"stream has samples ({start:.2f} to {stop:.2f} s)")
 
     cache: dict[tuple[str, str], np.ndarray] = {}
 
@@ -307,7 +313,8 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
         if seg.relative_to_base:
             base_slice = slice(at, at + seg.dim)
         at += seg.dim
-    actions = np.concatenate(parts, axis=1).reshape(len(anchors), spec.horizon, at)
+    # float32 (a chunk a sample, horizon times the rows: 120 s at 10 Hz, 16 rows, 26 values is 2 MB)
+    actions = np.concatenate(parts, axis=1).reshape(len(anchors), spec.horizon, at).astype(np.float32)
     for what, values in (("proprioception", proprio), ("torque input", torque), ("base pose", base_pose),
                          ("actions", actions)):
         if not np.all(np.isfinite(values)):
