@@ -406,6 +406,11 @@ def test_deploy_refuses_a_robot_config_that_lays_the_observation_out_otherwise()
     with pytest.raises(DeployError, match=r"proprioception has state/right_arm/position where robot arx5's config now has state/left_arm/position"):
         adopt_trained(compose(["robot=arx5", "task=cloth"]), trained, [])
     adopt_trained(compose(["robot=arx5", "task=cloth"]), compose(["robot=arx5", "task=cloth"]), [])  # the same layout
+    trained = OmegaConf.create(OmegaConf.to_container(compose(["robot=arx5", "task=cloth"])))
+    joints = list(trained.robot.groups.left_arm.joints)
+    trained.robot.groups.left_arm.joints = [joints[1], joints[0], *joints[2:]]
+    with pytest.raises(DeployError, match=rf"joints has left_arm.{joints[1]} where .* now has left_arm.{joints[0]}"):
+        adopt_trained(compose(["robot=arx5", "task=cloth"]), trained, [])
 
 
 def test_deploy_may_sample_in_fewer_ddim_steps_than_training():

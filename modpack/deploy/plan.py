@@ -95,20 +95,29 @@ def _same_observation(cfg, trained_cfg) -> None:
         mine, theirs = observation_spec(cfg), observation_spec(trained_cfg)
     except (DatasetError, OmegaConfBaseException):
         return  # the run's own checks say what is missing (a checkpoint older than a field: its size check)
-    for what, a, b in (("proprioception", mine.proprio, theirs.proprio), ("image inputs", mine.images, theirs.images),
-                       ("clock camera", mine.anchor, theirs.anchor), ("torque input", mine.torque, theirs.torque)):
+    observed = {stream.split("/", 1)[1] for stream, _ in theirs.proprio if stream.count("/") == 1}
+    for what, a, b in (("proprioception", _parts(mine.proprio), _parts(theirs.proprio)),
+                       ("joints", _joints(cfg, observed), _joints(trained_cfg, observed)),
+                       ("image inputs", _parts(mine.images), _parts(theirs.images)),
+                       ("clock camera", _parts(mine.anchor), _parts(theirs.anchor)),
+                       ("torque input", _parts(mine.torque), _parts(theirs.torque))):
         if a != b:
-            a, b = _parts(a), _parts(b)
             k = next((i for i, (x, y) in enumerate(zip(a, b)) if x != y), min(len(a), len(b)))
-            theirs, mine = (b[k] if k < len(b) else "nothing"), (a[k] if k < len(a) else "nothing")
-            raise DeployError(f"the checkpoint's {what} has {theirs} where robot {cfg.robot.name}'s config now has "
-                              f"{mine} (input {k + 1} of {len(b)}): deploy with the robot config it was trained with")
+            then, now = (b[k] if k < len(b) else "nothing"), (a[k] if k < len(a) else "nothing")
+            raise DeployError(f"the checkpoint's {what} has {then} where robot {cfg.robot.name}'s config now has "
+                              f"{now} (input {k + 1} of {len(b)}): deploy with the robot config it was trained with")
 
 
 def _parts(value) -> list[str]:
     """A layout's inputs by name: streams (and columns) in order."""
     items = value if isinstance(value, tuple) else (value,)
     return ["/".join(v) if isinstance(v, tuple) else getattr(v, "stream", str(v)) for v in items]
+
+
+def _joints(cfg, groups) -> list[str]:
+    """The joints of the observed groups, group by group, in order (a joint group's state and
+    command rows are in its joints' order)."""
+    return [f"{g}.{j}" for g in sorted(groups) for j in (OmegaConf.select(cfg, f"robot.groups.{g}.joints") or [])]
 
 
 def _first_difference(key: str, mine, theirs) -> tuple[str, object, object]:
