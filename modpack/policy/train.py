@@ -129,7 +129,8 @@ class Trainer:
         # a resumed run keeps its split: episodes recorded since stay out of it
         data = TrainingData(path, cfg, split=ckpt.get("episodes") if ckpt else None)
         if data.relabelled:
-            say(f"resume: left out, labelled since the run began: {', '.join(data.relabelled)}")
+            say(f"resume: left out, their outcome outside policy.outcomes now (the schedule shortens with the "
+                f"epochs): {', '.join(data.relabelled)}")
         say(f"dataset {path}: {len(data.split.train)} training and {len(data.split.val)} validation episodes, "
             f"{sum(len(s) for s in data.split.train)} training samples at {data.spec.rate_hz:g} Hz")
         shape = policy_shape(data, cfg, procs.device)
