@@ -142,7 +142,7 @@ class Recorder(LoopProcess):
         if self.state in ("recording", "closing") and now >= self._next_send:
             self._send_event()
             self._next_send = now + RESEND_PERIOD
-        if self.state in ("recording", "closing"):
+        if self.state == "closing":  # (the first look is the baseline: close_timeout's grace covers it)
             self._watch_writers(now)
         if self.state == "closing" and (self._writers_closed() or self._writers_silent(now)):
             self._finalize()
