@@ -37,6 +37,9 @@ BENCH = [
     (["bench", "sim", "--robot", "nope"], "bench sim: --robot must be one of arx5, rby1m"),
     (["bench", "sim", "--seconds", "0"], "bench sim: invalid value for '--seconds'"),
     (["bench", "record", "--seconds", "-1"], "bench record: invalid value for '--seconds'"),
+    (["bench", "record", "--pipelines", "rust"], "bench record: --pipelines 'rust': give one or more of zarrs, zarr"),
+    (["bench", "record", "--camera-writers", "0"], "bench record: invalid value for '--camera-writers'"),
+    (["record", "record.write_pipeline=rust"], "record.write_pipeline"),
     (["bench", "data", "--batches", "0"], "bench data: invalid value for '--batches'"),
     (["bench", "data", "--episodes", "0"], "bench data: invalid value for '--episodes'"),
     (["bench", "data", "--dataset", "/nonexistent/dataset"], "/nonexistent/dataset"),  # one line before too (later)

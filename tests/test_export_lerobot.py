@@ -18,6 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 from omegaconf import OmegaConf
 
+from modpack.config.schema import RecordConfig
 from modpack.bus.messages import BaseCommand, CameraFrame, DepthFrame, JointCommand, JointState
 from modpack.config import compose
 from modpack.datasets.export_lerobot import export_lerobot
@@ -28,8 +29,7 @@ from modpack.recording import layout
 from modpack.recording.stream_writer import StreamWriter
 from modpack.sim.camera import SyntheticCamera
 
-SETTINGS = OmegaConf.create(dict(stall_timeout=0.5, flush_interval=1.0, shard_seconds=10.0,
-                                 image_codec="jpeg", image_quality=95))
+SETTINGS = OmegaConf.structured(RecordConfig(image_codec="jpeg", image_quality=95))  # the `record` defaults
 RATE = 15
 TASK = "Pick the cloth and place it in the basket"
 INFO_KEYS = {"codebase_version", "robot_type", "total_episodes", "total_frames", "total_tasks", "chunks_size",

@@ -10,6 +10,7 @@ import pytest
 import zarr
 from omegaconf import OmegaConf
 
+from modpack.config.schema import RecordConfig
 from modpack.bus.messages import CameraFrame, DepthFrame, JointState
 from modpack.datasets.check import check_episode
 from modpack.datasets.reader import Dataset
@@ -17,8 +18,7 @@ from modpack.modules.head.messages import HeadTarget
 from modpack.recording import layout, recovery
 from modpack.recording.stream_writer import StreamWriter
 
-SETTINGS = OmegaConf.create(dict(stall_timeout=0.5, flush_interval=1.0, shard_seconds=10.0,
-                                 image_codec="jpeg", image_quality=95))
+SETTINGS = OmegaConf.structured(RecordConfig(image_codec="jpeg", image_quality=95))  # the `record` defaults
 
 
 def _episode(tmp_path):
@@ -58,19 +58,22 @@ def test_rows_written_in_blocks_read_back_exactly(tmp_path):
 
 def test_each_write_is_made_durable_and_a_failed_sync_is_a_write_error(tmp_path, monkeypatch):
     """fsync=True: every block written is synced to disk (one syncfs of the episode's
-    filesystem) before the next; a sync that fails (EIO) is the stream's write error."""
+    filesystem) before the stream's `rows` names it, and `rows` is synced before the next
+    block; a sync that fails (EIO) is the stream's write error."""
     import errno
 
     from modpack.recording.stream_writer import StreamWriteError
 
     _, ep = _episode(tmp_path)
-    synced = []
-    monkeypatch.setattr(layout, "_SYNCFS", lambda fd: synced.append(fd) or 0)
+    meta = layout.stream_path(ep, "state/left_arm") / "zarr.json"
+    rows_at_sync = []  # the stream's `rows` as the file held it at each sync
+    monkeypatch.setattr(layout, "_SYNCFS",
+                        lambda fd: rows_at_sync.append(json.loads(meta.read_text())["attributes"]["rows"]) or 0)
     w = StreamWriter(ep, "state/left_arm", SETTINGS, fsync=True)
     for k in range(300):
         w.add(_joint(k), 2000.0 + k * 0.002)
     w.flush()
-    assert len(synced) == 1
+    assert rows_at_sync == [0, 300]  # the block first, then `rows`
 
     def broken(fd):
         import ctypes

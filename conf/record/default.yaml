@@ -12,6 +12,7 @@ camera_writers: 1      # writer processes for cameras; [1, 16]
 shard_seconds: 10.0    # s of a low-rate stream per shard file (a camera's shard: one flush interval); [1, 600]
 stall_timeout: 0.5     # s, a silent stream is marked stalled; (0, 60]
 fsync: true            # flushed data reaches the disk before the next flush
+write_pipeline: zarrs  # zarrs (Rust) | zarr (zarr-python): what encodes every array but RGB frames (those: always zarr-python)
 unattended_outcome: success   # outcome of episodes recorded with episodes=N
 settle_time: 1.0       # s, before the first unattended episode; [0, 60]
 reset_settle_tolerance: 0.05  # rad (m for the base), in sim an episode opens after a reset once the follower is this close to the commands; [0.001, 1]

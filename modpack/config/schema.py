@@ -256,6 +256,7 @@ class RecordConfig:
     shard_seconds: float = 10.0  # s of a joint/wrench/pose stream per shard file (fewer files; each flush rewrites the current shard; camera shards hold one flush interval); [1, 600]
     stall_timeout: float = 0.5  # s, a stream silent this long during an episode is marked stalled in its health; (0, 60]
     fsync: bool = True  # fsync each flushed shard and its metadata, so a power cut loses at most one flush interval
+    write_pipeline: str = "zarrs"  # zarr codec pipeline the writers encode every array with but RGB frames (joints, poses, wrenches, depth, stamps): zarrs (Rust, about a fifth of the CPU time) or zarr (zarr-python's own); RGB frames always go through zarr-python's (our image codecs are Python); the files are plain zarr v3 either way
     unattended_outcome: str = "success"  # outcome given to episodes recorded with `episodes=N` (no operator): success, failure
     settle_time: float = 1.0  # s, unattended runs wait this long after start-up before the first episode; [0, 60]
     reset_settle_tolerance: float = 0.05  # rad, in simulation an episode opens after a reset only once every commanded joint (and the base, m and rad) is this close to its command (the follower is back with the operator's devices); [0.001, 1]

@@ -73,6 +73,7 @@ def validate(cfg: DictConfig) -> None:
     if cfg.get("record") is not None:
         check_choice("record.image_codec", cfg.record.image_codec, ("jpeg", "jpegxl", "png"))
         check_choice("record.unattended_outcome", cfg.record.unattended_outcome, ("success", "failure"))
+        check_choice("record.write_pipeline", cfg.record.write_pipeline, ("zarrs", "zarr"))
     if cfg.get("policy") is not None:
         check_choice("policy.base_anchor", cfg.policy.base_anchor, ("state", "command"))
     if cfg.get("deploy") is not None:

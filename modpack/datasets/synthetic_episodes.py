@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from modpack.config.schema import RecordConfig
 from modpack.bus import keys
 from scipy.spatial.transform import Rotation
 
@@ -24,8 +25,7 @@ from modpack.recording import layout
 from modpack.recording.stream_writer import StreamWriter
 from modpack.sim.camera import SyntheticCamera
 
-SETTINGS = OmegaConf.create(dict(stall_timeout=0.5, flush_interval=1.0, shard_seconds=10.0,
-                                 image_codec="jpeg", image_quality=90))
+SETTINGS = OmegaConf.structured(RecordConfig(image_codec="jpeg", image_quality=90))  # the `record` defaults
 LAG = 0.05  # s, the state follows the command this late
 DELIVERY = 0.002  # s, capture to the writer
 

@@ -22,6 +22,7 @@ from typing import Optional
 import numpy as np
 
 from modpack.config.schema import RealtimeConfig
+from modpack.runtime.thread_activity import proc_stat_fields
 
 DEFAULT_FIFO = RealtimeConfig().cpu_fifo_priority  # the arms module's SCHED_FIFO priority by default
 LOAD = {"cameras": 4, "depth": 1, "joints": 2, "wrenches": 2, "width": 320, "height": 240,
@@ -32,10 +33,10 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 def _cpu_seconds(pid: int) -> float:
     """utime + stime of a process (s), from /proc."""
     try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        fields = proc_stat_fields(pid)
     except OSError:
         return float("nan")
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime, stime: fields 14, 15
 
 
 def _arms_loop(seconds: float, fifo_priority, out) -> None:
@@ -90,11 +91,12 @@ class ArmsLoopBeside:
         return loop
 
 
-def _config(seconds: float, root: Path, image_codec: str, quality: int):
+def _config(seconds: float, root: Path, image_codec: str, quality: int, pipeline: str = "zarrs", camera_writers: int = 1):
     from modpack.config import compose
 
     return compose(["robot=arx5", "task=cloth", f"record.root={root}", "record.settle_time=0.5", "episodes=1",
                     f"duration={seconds}", f"record.image_codec={image_codec}", f"record.image_quality={quality}",
+                    f"record.write_pipeline={pipeline}", f"record.camera_writers={camera_writers}",
                     "bus.listen=[tcp/127.0.0.1:0]", "dashboard=false"])
 
 
@@ -117,14 +119,16 @@ def source_only(seconds: float, root: Path, fifo_priority: Optional[int] = DEFAU
 
 
 def record_load(seconds: float, root: Path, arms_loop: bool = True, image_codec: str = "jpeg",
-                quality: int = 95, fifo_priority: Optional[int] = DEFAULT_FIFO) -> dict:
-    """Record the load for `seconds` (one episode) beside the arms loop, and measure both."""
+                quality: int = 95, fifo_priority: Optional[int] = DEFAULT_FIFO, pipeline: str = "zarrs",
+                camera_writers: int = 1) -> dict:
+    """Record the load for `seconds` (one episode) beside the arms loop, and measure both;
+    `pipeline` is record.write_pipeline, `camera_writers` record.camera_writers."""
     from modpack.datasets.reader import Dataset
     from modpack.recording import layout, synthetic
     from modpack.recording.plan import recorder_specs, writer_assignment
     from modpack.runtime.supervisor import ProcessSpec, Supervisor
 
-    cfg = _config(seconds, root, image_codec, quality)
+    cfg = _config(seconds, root, image_codec, quality, pipeline, camera_writers)
     streams = synthetic.streams(LOAD)
     specs = [ProcessSpec("source", "modpack.recording.synthetic:SyntheticStreams", LOAD)] + recorder_specs(cfg, streams)
     cpu: dict[str, tuple[float, float]] = {}

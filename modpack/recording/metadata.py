@@ -14,8 +14,8 @@ from omegaconf import OmegaConf
 from modpack.runtime import registry
 from modpack.runtime.plan import enabled_modules
 
-PACKAGES = ("modpack", "numpy", "zarr", "imagecodecs", "eclipse-zenoh", "pin", "mujoco", "dynamixel-sdk",
-            "arx5-interface", "hydra-core", "omegaconf", "torch", "avp-stream")
+PACKAGES = ("modpack", "numpy", "zarr", "zarrs", "obstore", "imagecodecs", "eclipse-zenoh", "pin", "mujoco",
+            "dynamixel-sdk", "arx5-interface", "hydra-core", "omegaconf", "torch", "avp-stream")
 
 
 def package_versions() -> dict[str, str | None]:

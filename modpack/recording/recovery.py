@@ -20,11 +20,19 @@ def uncommitted(dataset: Path) -> list[Path]:
     return [dataset / n for n in layout.episode_names(dataset) if not layout.is_committed(dataset / n)]
 
 
+#: files an interrupted write leaves beside the file it was to replace: zarr-python's
+#: LocalStore writes `name.<uuid>.partial`, object_store (zarrs, write_pipeline.py) `name#N`
+#: (no zarr key of an episode holds a '#')
+PARTIAL_FILES = ("*.partial", "*#*")
+
+
 def _remove_partials(episode: Path) -> int:
     removed = 0
-    for path in episode.rglob("*.partial"):
-        path.unlink(missing_ok=True)
-        removed += 1
+    for pattern in PARTIAL_FILES:
+        for path in episode.rglob(pattern):
+            if path.is_file():
+                path.unlink(missing_ok=True)
+                removed += 1
     return removed
 
 

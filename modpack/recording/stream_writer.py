@@ -19,7 +19,7 @@ import numpy as np
 from zarr.core.sync import sync
 
 from modpack.bus.codec import Message
-from modpack.recording import layout
+from modpack.recording import layout, write_pipeline
 from modpack.recording.columns import Column, capture_time, columns_for, stack
 
 
@@ -29,6 +29,17 @@ async def _set_rows(arrays, n0: int, n1: int, blocks) -> None:
 
 class StreamWriteError(RuntimeError):
     """Writing a stream failed (disk full, permissions): str() is one line for the user."""
+
+
+def _describe(err: Exception) -> str:
+    """One line for a failed write: the operating system's words where it failed there
+    (zarr-python raises OSError; zarrs and obstore name the errno in their own errors)."""
+    if not isinstance(err, OSError) or err.strerror is None:  # obstore's OSErrors carry only their text
+        err = write_pipeline.os_error(err) or err
+    if isinstance(err, OSError) and err.strerror:
+        return f"{err.strerror} ({type(err).__name__})"
+    lines = str(err).strip().splitlines()  # obstore appends a debug dump on further lines
+    return f"{type(err).__name__}: {lines[0] if lines else ''}"
 
 
 @dataclass
@@ -136,12 +147,14 @@ class StreamWriter:
             self.settings.image_codec, self.settings.image_quality,
         )
         self.columns = columns
+        # Rows through zarrs' Rust pipeline, RGB frames through zarr-python's (write_pipeline.py).
         # Every row is data: without write_empty_chunks zarr compares each chunk with the fill
         # value before writing it, which doubled the cost of a camera's block (43 against 21 ms
-        # for 30 frames here). The setting lives in the Array object, not in the stored
-        # metadata, so the arrays listed from the store need it again.
-        self.arrays = {name: arr.with_config({"write_empty_chunks": True})
-                       for name, arr in layout.stream_arrays(self.group).items()}
+        # for 30 frames here); the setting lives in the Array object, not in the stored
+        # metadata, so the arrays opened to write need it again.
+        self.arrays = write_pipeline.open_for_writing(
+            layout.stream_path(self.episode, self.stream), {c.name: c.kind for c in columns},
+            str(self.settings.write_pipeline))
         # a backlog is written at most a shard's rows at a time (see flush)
         self.piece_rows = max(a.shards[0] if a.shards else a.chunks[0] for a in self.arrays.values())
 
@@ -163,11 +176,11 @@ class StreamWriter:
             # write costs a metadata update and a filesystem sync.
             for i in range(0, len(rows), self.piece_rows):
                 self._write(rows[i:i + self.piece_rows])
-        except OSError as err:
-            self.error = f"{self.stream}: {err.strerror or err} ({type(err).__name__})"
-            raise StreamWriteError(self.error) from None
-        except Exception as err:  # a row zarr cannot take: the stream stops, the episode closes and says why
-            self.error = f"{self.stream}: {type(err).__name__}: {err}"
+        except (KeyboardInterrupt, SystemExit):
+            raise
+        except BaseException as err:  # disk full, permissions, a row zarr cannot take, a panic in zarrs' Rust
+            # (pyo3's PanicException is a BaseException): the stream stops, the episode closes and says why
+            self.error = f"{self.stream}: {_describe(err)}"
             raise StreamWriteError(self.error) from None
         finally:
             took = time.perf_counter() - started
@@ -184,10 +197,12 @@ class StreamWriter:
         # (a loaded host makes each handover between the threads wait for a time slice)
         sync(_set_rows([self.arrays[name].async_array for name in block], n0, n1, list(block.values())))
         self._on_write()
+        if self.fsync:  # the rows are on disk before `rows` names them (a power cut in between keeps the old `rows`)
+            layout.sync_filesystem(self.episode)
         self.health.rows = n1
         self.health.shape_changes += mismatched
         self.group.attrs.update({"rows": n1})
-        if self.fsync:
+        if self.fsync:  # and `rows` itself, before the next flush
             layout.sync_filesystem(self.episode)
 
     def _reserve_rows(self, n: int) -> None:
@@ -223,6 +238,8 @@ class StreamWriter:
                         a.resize((self.health.rows, *a.shape[1:]))
                         self._on_write()
                 self.group.attrs.update({"rows": self.health.rows, "health": summary})
-            except OSError as err:
-                raise StreamWriteError(f"{self.stream}: {err.strerror or err}") from None
+            except (KeyboardInterrupt, SystemExit):
+                raise
+            except BaseException as err:  # as in flush()
+                raise StreamWriteError(f"{self.stream}: {_describe(err)}") from None
         return summary

@@ -367,27 +367,41 @@ def register(app: typer.Typer) -> None:
         fifo_priority: int = typer.Option(
             FIFO_DEFAULT, min=-1, max=98,
             help="SCHED_FIFO priority of the arms loop, as realtime.cpu_fifo_priority; -1: the normal class."),
+        pipelines: str = typer.Option(
+            "zarrs,zarr", help="record.write_pipeline values to record with, one episode each, in this run "
+                               "(zarrs: Rust, the default; zarr: zarr-python's own)."),
+        camera_writers: int = typer.Option(1, min=1, max=16, help="record.camera_writers: writer processes the cameras are split over."),
     ) -> None:
         """The recorder: four 240x320 RGB cameras and a depth camera at 30 Hz, two 500 Hz joint
         streams and two 100 Hz wrench streams, beside the arms loop.
 
         Samples missed, the writers' capacity as a multiple of real time, CPU per writer and
         stream type, storage against raw, the arms loop's period-error p99 with the recorder
-        off and on (same run), and the image codecs compared on the same frames."""
+        off and on (same run), once for each write pipeline, and the image codecs compared on
+        the same frames."""
         import shutil
         import tempfile
         from pathlib import Path
 
         from modpack.recording.bench import codec_table, record_load, rendered_frames, source_only, synthetic_frames
+        from modpack.recording.write_pipeline import PIPELINES
 
+        chosen = [p.strip() for p in pipelines.split(",") if p.strip()]
+        if not chosen or any(p not in PIPELINES for p in chosen):
+            raise fail(f"bench record: --pipelines {pipelines!r}: give one or more of {', '.join(PIPELINES)}, "
+                       "comma-separated")
         fifo = _fifo_option(fifo_priority, "bench record")
         root = Path(tempfile.mkdtemp(prefix="modpack-bench-record-"))
+        runs = {}
         try:
-            with BenchProgress("bench record", [seconds + RECORD_START_S, seconds + RECORD_START_S, *CODECS_S]) as progress:
+            steps = [seconds + RECORD_START_S] * (1 + len(chosen)) + list(CODECS_S)
+            with BenchProgress("bench record", steps) as progress:
                 progress(f"the arms loop beside the load generator, no recorder, for {seconds - 2:g} s")
                 off = source_only(seconds, root / "off", fifo)
-                progress(f"recording the load for {seconds:g} s beside the arms loop")
-                r = record_load(seconds, root, fifo_priority=fifo)
+                for pipeline in chosen:
+                    progress(f"recording the load for {seconds:g} s beside the arms loop ({pipeline} pipeline)")
+                    runs[pipeline] = record_load(seconds, root / pipeline, fifo_priority=fifo, pipeline=pipeline,
+                                                 camera_writers=camera_writers)
                 progress("comparing the image codecs on synthetic frames")
                 codecs = {"synthetic 240x320 frames, +-8 noise per channel": codec_table(synthetic_frames())}
                 progress("comparing the image codecs on MuJoCo renders of the cloth task")
@@ -397,11 +411,29 @@ def register(app: typer.Typer) -> None:
         finally:
             if not keep:
                 shutil.rmtree(root, ignore_errors=True)
+        for pipeline, r in runs.items():
+            _print_recording(r, off, pipeline)
+        for source, rows in codecs.items():
+            codec = Table(title=f"image codecs ({source})", title_justify="left")
+            for col in ("codec", "quality", "size/raw", "encode ms", "decode ms", "PSNR dB"):
+                codec.add_column(col, justify="left" if col == "codec" else "right")
+            for c in rows:
+                codec.add_row(c["codec"], str(c["quality"] or "-"), f"{c['ratio']:.3f}", f"{c['encode_ms']:.2f}",
+                              f"{c['decode_ms']:.2f}", "lossless" if c["psnr_db"] == float("inf") else f"{c['psnr_db']:.1f}")
+            console.print(codec)
+        console.print("missed: sequence numbers the recorder never saw on the bus; writing s: wall time the writers "
+                      "spent writing those streams; capacity: episode length / writing time", highlight=False)
+        if keep:
+            console.print(f"dataset kept in {root}")
+
+    def _print_recording(r: dict, off: dict, pipeline: str) -> None:
+        """One recording's tables: per stream type, per writer process, and the arms loop beside it."""
         duration = r["duration_s"]
         kinds = {"rgb": lambda n: n.startswith("camera/") and not n.endswith("/depth"),
                  "depth": lambda n: n.endswith("/depth"), "joints": lambda n: n.startswith("state/") and "wrench" not in n,
                  "wrench": lambda n: n.endswith("/wrench")}
-        table = Table(title=f"modpack bench record ({duration:.1f} s episode)", title_justify="left")
+        table = Table(title=f"modpack bench record ({duration:.1f} s episode, {pipeline} write pipeline)",
+                      title_justify="left")
         for col in ("streams", "n", "rows", "missed", "rate Hz each", "raw MB", "on disk MB", "disk/raw", "writing s",
                     "capacity x real time"):
             table.add_column(col, justify="left" if col == "streams" else "right")
@@ -415,7 +447,7 @@ def register(app: typer.Typer) -> None:
                           f"{np.mean([v['rate_hz'] or 0 for v in rows]):.1f}", f"{raw / 1e6:.1f}", f"{disk / 1e6:.2f}",
                           f"{disk / raw:.3f}", f"{flush:.2f}", f"{duration / flush:.1f}" if flush else "-")
         console.print(table)
-        writers = Table(title="writer processes", title_justify="left")
+        writers = Table(title=f"writer processes ({pipeline} write pipeline)", title_justify="left")
         for col in ("process", "streams", "CPU %", "writing s", "capacity x real time"):
             writers.add_column(col, justify="left" if col in ("process", "streams") else "right")
         for name, (wall, cpu) in sorted(r["cpu"].items()):
@@ -427,30 +459,18 @@ def register(app: typer.Typer) -> None:
         on = r["arms_loop"]
         if "error" in on or "error" in off:
             console.print(f"[red]arms loop: {on.get('error') or off.get('error')}[/]")
-        else:
-            console.print(f"arms loop (arx5_6dof x 2, 500 Hz, beside the load generator) period-error p99: "
-                          f"{off['p99_ms']:.3f} ms without the recorder, {on['p99_ms']:.3f} ms with it = "
-                          f"{on['p99_ms'] / off['p99_ms']:.2f}x ({off['ticks_per_s']:.0f} and "
-                          f"{on['ticks_per_s']:.0f} ticks/s; {on['realtime']})", highlight=False)
-            console.print(f"its floor (the same pacer with no work, beside it at the same time): p99 "
-                          f"{off['floor_p99_ms']:.3f} ms without the recorder, {on['floor_p99_ms']:.3f} ms with it; "
-                          f"late wakes {off['floor_late_wakes']} and {on['floor_late_wakes']}", highlight=False)
-            console.print(f"arms loop late wakes (over a quarter period): {off['late_wakes']} without the recorder, "
-                          f"{on['late_wakes']} with it; of them after a tick whose servo reads were stretched (the "
-                          f"emulated servos share the CPU with the load): {off['late_after_stretch']} and "
-                          f"{on['late_after_stretch']}", highlight=False)
-        for source, rows in codecs.items():
-            codec = Table(title=f"image codecs ({source})", title_justify="left")
-            for col in ("codec", "quality", "size/raw", "encode ms", "decode ms", "PSNR dB"):
-                codec.add_column(col, justify="left" if col == "codec" else "right")
-            for c in rows:
-                codec.add_row(c["codec"], str(c["quality"] or "-"), f"{c['ratio']:.3f}", f"{c['encode_ms']:.2f}",
-                              f"{c['decode_ms']:.2f}", "lossless" if c["psnr_db"] == float("inf") else f"{c['psnr_db']:.1f}")
-            console.print(codec)
-        console.print("missed: sequence numbers the recorder never saw on the bus; writing s: wall time the writers "
-                      "spent writing those streams; capacity: episode length / writing time", highlight=False)
-        if keep:
-            console.print(f"dataset kept in {root}")
+            return
+        console.print(f"arms loop (arx5_6dof x 2, 500 Hz, beside the load generator) period-error p99: "
+                      f"{off['p99_ms']:.3f} ms without the recorder, {on['p99_ms']:.3f} ms with it ({pipeline}) = "
+                      f"{on['p99_ms'] / off['p99_ms']:.2f}x ({off['ticks_per_s']:.0f} and "
+                      f"{on['ticks_per_s']:.0f} ticks/s; {on['realtime']})", highlight=False)
+        console.print(f"its floor (the same pacer with no work, beside it at the same time): p99 "
+                      f"{off['floor_p99_ms']:.3f} ms without the recorder, {on['floor_p99_ms']:.3f} ms with it; "
+                      f"late wakes {off['floor_late_wakes']} and {on['floor_late_wakes']}", highlight=False)
+        console.print(f"arms loop late wakes (over a quarter period): {off['late_wakes']} without the recorder, "
+                      f"{on['late_wakes']} with it; of them after a tick whose servo reads were stretched (the "
+                      f"emulated servos share the CPU with the load): {off['late_after_stretch']} and "
+                      f"{on['late_after_stretch']}", highlight=False)
 
     @bench_app.command("data")
     def data(
