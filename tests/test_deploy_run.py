@@ -98,7 +98,10 @@ def _player_states(ep):
 
 @pytest.mark.slow
 def test_a_policy_that_emits_nan_leaves_the_robot_holding(ckpt, tmp_path, port):
-    proc = _deploy([f"checkpoint={ckpt}", f"record.root={tmp_path}", "episodes=1", "duration=8",
+    # The NaN comes with the second chunk and the halt ends the rollout, so a long duration costs
+    # nothing; with 8 s, `make test-loaded` (with more load than one process beside it) once
+    # ended the rollout before the second chunk came: a failure, but not halted.
+    proc = _deploy([f"checkpoint={ckpt}", f"record.root={tmp_path}", "episodes=1", "duration=30",
                     "deploy.policy_process=tests.deploy_doubles:NanPolicy", "deploy.min_ramp_s=0.5", *SMALL_CAMERAS], port)
     assert proc.returncode == 0, _why(proc)
     ep = _rollout(tmp_path)
