@@ -20,6 +20,7 @@ from modpack.bus.messages import BaseCommand, JointCommand, PoseTarget
 from modpack.config import compose
 from modpack.modules.head.fake_headset import FollowedHead, followed_target
 from modpack.modules.head.mapping import HeadMapping, base_pose, se3
+from modpack.operators import expert_plan
 from modpack.operators.expert_plan import Observation, Walker
 from modpack.robots.model import RobotModel
 from modpack.runtime.plan import EXPERT_OPERATOR_TARGET, SCRIPTED_OPERATOR_TARGET, plan_teleop
@@ -268,6 +269,87 @@ def test_the_headset_pose_asks_the_neck_for_the_experts_camera_pose(model):
     mapping.engage(se3(start(0.0)), base_pose(*body), T_b_c0)  # the neck at home at engage
     got = mapping.neck(se3(head(0.0)), base_pose(*body))
     assert np.allclose(got.homogeneous, want.homogeneous, atol=1e-6)
+
+
+def _hold_through_a_reset(cfg, model, look: np.ndarray, late: float, speed: float, seconds: float, gaps: bool = False):
+    """The devices' hold after a reset, with the real head pipeline in a kinematic world: the
+    expert's head target -> the scripted headset's pose -> tracking jumps -> the head module's
+    controller -> a neck that moves towards its command at `speed` rad/s at most (a slowed
+    world lags it). The last episode ends with the neck at `look` (from home); the reset puts
+    the follower home, and the head module, `late` s late (a loaded host), goes on sending
+    the last episode's command meanwhile, which the follower obeys. `gaps`: the headset's
+    stream stops for 0.7 s in every 2 s after the reset (longer than head.reengage_after: the
+    module holds, then pairs the headset with the neck where it is measured). Returns (the
+    plan, the neck's last command)."""
+    from modpack.modules.head.controller import HeadController
+    from modpack.modules.head.head_jump import HeadJumps
+    from modpack.modules.head.headset import HeadPose
+    from modpack.modules.head.neck_solvers import make_solver
+
+    head_cfg, group = cfg.modules.head, model.groups[cfg.robot.head_group]
+    solver = make_solver(cfg, model)
+    controller = HeadController(solver, HeadMapping(head_cfg.basis), float(head_cfg.timeout), group.max_acceleration,
+                                reengage_after=float(head_cfg.reengage_after))
+    jumps = HeadJumps(float(head_cfg.max_head_speed), float(head_cfg.max_head_turn_rate), longest_dt=float(head_cfg.timeout))
+    target = {"T": None}
+    headset = FollowedHead(np.asarray(head_cfg.basis, float), solver.camera_pose(group.home).homogeneous,
+                           lambda: (0.0, 0.0, 0.0), lambda: target["T"])
+    plan = ClothExpert(cfg, model)
+    joints = {g: model.groups[g].home.copy() for g in model.groups}
+    grips = {g: 0.044 for g in plan.arms}
+    neck, velocity, command, t, dt = group.home.copy(), np.zeros(len(group.home)), None, 0.0, 1 / 90
+    reset_at, seen, arrival = 8.0, None, 0.0  # (seen: the newest headset pose the module has)
+    while t < reset_at + seconds:
+        seed = 1 if t < reset_at else 2
+        joints[cfg.robot.head_group] = neck.copy()
+        obs = Observation(t, seed, {}, dict(joints), grips, np.zeros(3), np.zeros(3), head_command=command)
+        if plan.__dict__.get("_seed") != seed:
+            plan._seed = seed
+            if seed == 2:
+                neck = group.home.copy()  # the reset puts the follower home
+            plan.start(obs, hold=True)
+            if seed == 1:  # this hold stands for the last episode, which ends looking at `look`
+                plan.move_neck(obs, group.home + look, 2.0)
+                plan.recentres = expert_plan.RECENTRE_TRIES  # (no recentre in it)
+        targets = plan.step(obs)
+        target["T"] = targets.head.homogeneous
+        if seed == 2 and t < reset_at + late:
+            arrival = t  # the module still follows the last episode's head pose
+        elif not (gaps and seed == 2 and (t - reset_at) % 2.0 > 1.3):
+            seen, arrival = headset(t), t
+            jumps.jumped(seen, t)
+            if seed == 2 and controller.__dict__.get("_reset") is None:
+                controller._reset = True
+                controller.rereference()  # the odometry jump, as late
+        cmd = controller.step(t, HeadPose(seen, arrival, int(t / dt) + 1, jumps.count), base_pose(0, 0, 0), neck, velocity)
+        command = cmd.q.copy()
+        step = np.clip(cmd.q - neck, -speed * dt, speed * dt)  # the follower goes where it is commanded
+        neck, velocity = neck + step, step / dt
+        t += dt
+    return plan, command
+
+
+def test_after_a_reset_the_expert_brings_a_neck_the_late_head_module_paired_off_home_back_home(cfg, model):
+    """A CI run's second episode began with the neck 0.9 rad from home: the head module had
+    re-referenced after the reset with the follower already swung back towards the last
+    episode's commands, and the neck stayed there. The expert re-pairs the head with the neck
+    (two tracking jumps) and turns it home, and the hold then ends; also in a slowed world
+    where the follower lags its command by seconds and the headset's stream has gaps after
+    which the module pairs it with that lagging neck (a loaded run's recentres each ended
+    0.2 rad off home until the turn home waited for the follower)."""
+    from modpack.recording.reset_settle import NECK_HOME_TOLERANCE
+
+    home = model.groups[cfg.robot.head_group].home
+    look = np.array([-0.42, -0.08, 0.02, -0.9, 0.75, 0.59])[:len(home)]
+    for speed, seconds, gaps in ((5.0, 12.0, False), (0.2, 60.0, True)):
+        plan, command = _hold_through_a_reset(cfg, model, look, late=1.0, speed=speed, seconds=seconds, gaps=gaps)
+        assert np.max(np.abs(command - home)) < NECK_HOME_TOLERANCE / 2, \
+            f"at {speed} rad/s the neck is commanded {np.round(command, 3)}, home is {home}"
+        assert plan.recentres == 1, f"{plan.recentres} recentres"  # one, paired right
+        assert not plan.moving(1e9)
+    # without a late module nothing is recentred
+    plan, command = _hold_through_a_reset(cfg, model, look, late=0.0, speed=5.0, seconds=4.0)
+    assert plan.recentres == 0 and np.max(np.abs(command - home)) < 1e-3
 
 
 def test_the_plan_runs_the_expert_only_with_its_devices_in_a_simulated_task(hermetic_home):

@@ -105,6 +105,21 @@ def test_an_expert_device_at_rest_away_from_home_is_not_settled():
     assert bus.dropped == 2, "the command and state streams are dropped once the wait is over"
 
 
+def test_the_neck_must_come_nearer_home_than_the_arms():
+    """The head has no leader to sag: its command 0.15 rad from home (an arm's would do) keeps
+    the wait going, within NECK_HOME_TOLERANCE it ends."""
+    off = [0.15, 0.0]
+    for group, neck, settles in (("arm", None, True), ("arm", "arm", False)):
+        bus = _Bus()
+        settle = ResetSettle(bus, [group], tolerance=0.05, timeout=2.0, rest=EXPERT_REST, home={group: [0.0, 0.0]}, neck=neck)
+        _wait(settle, bus, [(off, off)] * 300)
+        assert (not settle.timed_out) == settles, settle.status()
+    bus = _Bus()
+    near = [reset_settle.NECK_HOME_TOLERANCE * 0.9, 0.0]
+    settle = ResetSettle(bus, ["arm"], tolerance=0.05, timeout=2.0, rest=EXPERT_REST, home={"arm": [0.0, 0.0]}, neck="arm")
+    assert _wait(settle, bus, [(near, near)] * 300) is not None and not settle.timed_out
+
+
 def test_a_follower_away_from_the_command_waits_until_the_timeout_and_says_so():
     bus = _Bus()
     settle = ResetSettle(bus, ["arm"], tolerance=0.05, timeout=1.0)

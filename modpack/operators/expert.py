@@ -33,6 +33,9 @@ from modpack.recording.messages import EPISODE_STREAM, EpisodeEvent
 from modpack.runtime.process import LoopProcess, import_target
 
 
+HEAD_COMMAND_FRESH = 0.5  # s: an older neck command is not where the head module holds the neck now
+
+
 def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
@@ -66,6 +69,8 @@ class ExpertOperator(LoopProcess):
         groups = self.plan.arms + [self.plan.head_group]
         self.state_subs = {g: bus.subscribe(keys.state_stream(g), JointState) for g in groups}
         self.base_sub = bus.subscribe(keys.BASE_STATE, BaseState)
+        # the neck's command, which the plan brings home after a reset (ExpertPlan._recentre)
+        self.head_cmd_sub = bus.subscribe(keys.command_stream(self.plan.head_group), JointCommand)
         bus.subscribe(keys.SIM_STATE, SimState, self._on_sim)
         self.hand_pubs = {g: bus.publisher(keys.operator_hand_stream(g), JointCommand) for g in self.plan.arms}
         self.walk_pub = bus.publisher(keys.OPERATOR_WALK, BaseCommand)
@@ -107,8 +112,12 @@ class ExpertOperator(LoopProcess):
         pose, v = np.asarray(base.pose, float).copy(), np.asarray(base.velocity, float)
         c, s = np.cos(pose[2]), np.sin(pose[2])
         velocity = np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])  # base frame -> odometry frame
+        head_cmd, age = self.head_cmd_sub.latest, self.head_cmd_sub.stats.age(now)
+        head_command = (np.asarray(head_cmd.position, float).copy()
+                        if head_cmd is not None and age is not None and age <= HEAD_COMMAND_FRESH else None)
         return Observation(now=now, seed=seed, objects=dict(objects), joints=joints,
-                           grippers=grippers, base=pose, base_velocity=velocity, world=self.world_clock.advance(now))
+                           grippers=grippers, base=pose, base_velocity=velocity, world=self.world_clock.advance(now),
+                           head_command=head_command)
 
     def step(self, now: float) -> None:
         obs = self._observe(now)
@@ -131,7 +140,7 @@ class ExpertOperator(LoopProcess):
                 rtf = f"real-time factor {(sim - sim0) / (wall - wall0):.2f}, " if wall > wall0 and sim >= sim0 else ""
                 print(f"expert: seed {self.seed} +{now - self.plan.episode_started:.1f} s: {self._phase}; "
                       f"{rtf}base {np.round(obs.base, 3).tolist()}, {where}, success {self.last_success}, "
-                      f"hands {self._hand_errors(obs, targets)}",
+                      f"hands {self._hand_errors(obs, targets)}, neck {self._neck(obs)}",
                       file=sys.stderr, flush=True)
         for g, (q, opening) in targets.hands.items():
             self.hand_pubs[g].put(JointCommand(position=np.asarray(q, float), gripper=np.array([opening])))
@@ -141,6 +150,15 @@ class ExpertOperator(LoopProcess):
         if targets.head is not None:
             self.head_pub.put(PoseTarget(position=np.asarray(targets.head.translation, float),
                                          quaternion=quaternion_wxyz(targets.head.rotation)))
+
+    def _neck(self, obs: Observation) -> str:
+        """The neck's measured joints and its command, and the command's distance from home."""
+        q = np.round(obs.joints[self.plan.head_group], 2).tolist()
+        if obs.head_command is None:
+            return f"{q} (no fresh command)"
+        home = self.plan.neck_home
+        off = float(np.max(np.abs(obs.head_command - home))) if obs.head_command.shape == home.shape else float("nan")
+        return f"{q}, commanded {np.round(obs.head_command, 2).tolist()} ({off:.2f} rad from home)"
 
     @staticmethod
     def _hand_errors(obs: Observation, targets) -> str:

@@ -21,6 +21,7 @@ import pinocchio as pin
 
 from modpack.angles import wrap
 from modpack.operators.ik import GroupIK
+from modpack.recording.reset_settle import NECK_HOME_TOLERANCE
 from modpack.robots.model import RobotModel
 
 RETURN_TIME = 2.5  # s the longest the hands take to bring the leader arms back to the robot's home after a reset
@@ -28,6 +29,18 @@ LOOK_AHEAD = 0.5  # s: the walking operator aims where the base will be this muc
 WALK_MARGIN = (0.05, 0.12)  # m/s, rad/s the operator walks (turns) faster than the base moves at most
 TURN_FIRST = 0.05  # rad: with more yaw than this still to turn the operator turns in place
 TURN_RATE_AT_REST = 0.03  # rad/s: the base turning faster than this is still turning
+# The head's recentre after a reset (ExpertPlan._recentre): two sure tracking jumps re-reference
+# the head module with the headset where the neck is, then the head turns the neck home.
+RECENTRE_REST = 0.3  # s the neck's command must stay still before the expert judges where it rests
+RECENTRE_STILL = 0.005  # rad the command may move in that time and still be still
+RECENTRE_FOLLOWED = 0.03  # rad: the follower must be this near the command (a slowed world lags it by seconds)
+RECENTRE_FOLLOW_WAIT = 2.0  # s the turn home waits for the follower at most before it steps on (a follower that sags)
+RECENTRE_SPEED = 0.2  # rad/s the turn home's largest joint: under a tracking jump's 0.1 rad even for poses arriving three at once at 26 Hz
+RECENTRE_LIFT = 0.5  # s the head is held lifted (the first jump) before it comes back (the second)
+RECENTRE_PAUSE = 0.5  # s after the second jump before the head turns the neck home
+RECENTRE_STEP_TIME = 0.04  # s the longest tick the turn home steps for (a stalled expert does not jump the head)
+RECENTRE_HEIGHT = 1.0  # m the lift: a sure jump even across a gap (head.max_head_speed x head.timeout is 0.2 m)
+RECENTRE_TRIES = 3  # recentres an episode's hold may take (then the recorder's settle times out and says why)
 
 
 @dataclass
@@ -40,6 +53,7 @@ class Observation:
     base: np.ndarray  # measured x, y, yaw of the base (odometry frame)
     base_velocity: Optional[np.ndarray] = None  # its velocity in the odometry frame (m/s, m/s, rad/s)
     world: Optional[float] = None  # s, the world's clock (world_clock.WorldClock: a simulation's pace); None: now's
+    head_command: Optional[np.ndarray] = None  # the neck's latest command (rad) from the head module; None: none fresh
 
     @property
     def world_now(self) -> float:
@@ -169,6 +183,12 @@ class ExpertPlan:
         self.step_started_world = 0.0  # (the world's clock: Observation.world_now)
         self.waiting = False
         self.holding = False  # start(hold=True) until release(): the devices go home and wait
+        self.recentres = 0  # head recentres in this episode's hold (_recentre)
+        self._lift_until: Optional[float] = None  # the recentre's lifted head, until then
+        self._back_until: Optional[float] = None  # the recentre's pause after the head came back, until then
+        self._still: Optional[tuple[np.ndarray, float]] = None  # (the neck command, since when it has stayed there)
+        self._homing: Optional[float] = None  # the recentre's turn home: when it last stepped (None: not turning)
+        self._follow_wait: Optional[float] = None  # since when the turn home has waited for the follower
         self.failed: str = ""  # why the plan gave up (IK failed, a condition timed out); "" while it goes on
         self.note: str = ""  # what a step's condition last found wanting (shown when it times out)
 
@@ -203,6 +223,8 @@ class ExpertPlan:
         self.step_started, self.step_started_world = obs.now, obs.world_now
         self.episode_started = obs.now
         self.holding = hold
+        self.recentres, self._lift_until, self._back_until, self._still, self._homing = 0, None, None, None, None
+        self._follow_wait = None
         if not hold:
             self._begin(obs)
 
@@ -229,16 +251,110 @@ class ExpertPlan:
         if self.failed:
             return f"failed ({self.failed})"
         if self.holding:
+            if self.recentres:
+                return f"recentring the head ({self.recentres}), then waiting for the episode to open"
             return "bringing the devices home, then waiting for the episode to open"
         return self.steps[self.index].name if self.index < len(self.steps) else "done"
 
     def moving(self, now: float) -> bool:
         channels = list(self.hand.values()) + list(self.grip.values()) + [self.neck]
-        return not all(c.done(now) for c in channels)
+        return self.recentring or not all(c.done(now) for c in channels)
+
+    @property
+    def recentring(self) -> bool:
+        return self._lift_until is not None or self._back_until is not None or self._homing is not None
+
+    def _recentre(self, obs: Observation) -> None:
+        """While the devices wait for the episode: bring the neck home, closed on its command.
+
+        The head module pairs the headset with the neck when it re-references (an odometry
+        jump, a tracking jump: the reset is both), and the neck it pairs with is where the
+        follower is when the module gets there. On a loaded host the module is late, and the
+        follower, put home by the reset, has meanwhile obeyed the last episode's commands back
+        towards them: the reference pairs the head at home with that neck, and the neck stays
+        there (a CI run began its second episode with the neck 0.9 rad from home). A person
+        sees the view off and turns their head; the mapping is relative, so turning cannot
+        undo a bad pairing, and the expert re-pairs instead: the head jumps up RECENTRE_HEIGHT
+        (a tracking jump: the module holds the neck and re-references), then back to the camera
+        pose of the neck it holds (a second jump: paired with the neck where it is), then turns
+        the neck home (_turn_home). It waits for the follower to reach the command first: a
+        jump makes the module hold the neck where it is measured (a world slowed to a fifth of
+        real time lags the command by seconds, and each recentre paired off again). The expert
+        reads the neck's command, not its measured joints: the recorder's settle checks the
+        command against home (NECK_HOME_TOLERANCE), and a follower's sag under gravity is no
+        head turn's to remove."""
+        now = obs.now
+        if self._lift_until is not None:
+            if now >= self._lift_until:
+                self._lift_until, self._back_until = None, now + RECENTRE_PAUSE
+            return
+        if self._back_until is not None:
+            if now >= self._back_until:
+                self._back_until, self._homing, self._still = None, now, None
+            return
+        if self._homing is not None:
+            self._turn_home(obs)
+            return
+        q = obs.head_command
+        if q is None or not self.neck.done(now) or self.recentres >= RECENTRE_TRIES:
+            self._still = None
+            return
+        q = np.asarray(q, float)
+        if self._still is None or q.shape != self._still[0].shape or np.max(np.abs(q - self._still[0])) > RECENTRE_STILL:
+            self._still = (q.copy(), now)
+            return
+        home = self.neck_home
+        if now - self._still[1] < RECENTRE_REST or q.shape != home.shape or np.max(np.abs(q - home)) <= NECK_HOME_TOLERANCE:
+            return
+        if not self._follower_at_command(obs):
+            return  # the module pairs with the measured neck (where it can stop): wait for the follower to get there
+        self.recentres += 1
+        self.neck.set(obs.joints[self.head_group])  # where the module will hold the neck when it pairs
+        self._lift_until = now + RECENTRE_LIFT
+
+    @property
+    def neck_home(self) -> np.ndarray:
+        return np.asarray(self.model.groups[self.head_group].home, float)
+
+    def _follower_at_command(self, obs: Observation) -> bool:
+        """The measured neck within RECENTRE_FOLLOWED of its fresh command."""
+        q, measured = obs.head_command, np.asarray(obs.joints[self.head_group], float)
+        return q is not None and q.shape == measured.shape and float(np.max(np.abs(measured - q))) <= RECENTRE_FOLLOWED
+
+    def _turn_home(self, obs: Observation) -> None:
+        """The recentre's turn home, at RECENTRE_SPEED, and only while the follower keeps up
+        with the command (within RECENTRE_FOLLOWED; at most RECENTRE_FOLLOW_WAIT at a time). On
+        a loaded host the headset's poses arrive bunched, and a turn at the expert's 0.5 rad/s
+        made steps between two of them that read as tracking jumps (15 in one run), each
+        pairing the headset with the neck where it lagged, until the command stopped moving. A
+        gap in the headset's stream longer than head.reengage_after makes the module pair the
+        headset with the neck where it is measured, and a follower seconds behind its command
+        (a slowed world) baked that lag into the pairing (a loaded run ended each recentre 0.2
+        rad from home). The last stretch (within 2 x NECK_HOME_TOLERANCE) does not wait: the
+        command must keep moving there, or the recorder's settle could end the hold before the
+        neck is home."""
+        now, last = obs.now, self._homing
+        at = self.neck.end
+        left = self.neck_home - at
+        if float(np.max(np.abs(left))) < 1e-6:
+            self._homing, self._follow_wait = None, None
+            return
+        near = float(np.max(np.abs(left))) <= 2 * NECK_HOME_TOLERANCE
+        if not near and not self._follower_at_command(obs):
+            if self._follow_wait is None:
+                self._follow_wait = now
+            if now - self._follow_wait < RECENTRE_FOLLOW_WAIT:
+                self._homing = now
+                return  # wait for the follower
+        self._follow_wait = None
+        self._homing = now
+        step = RECENTRE_SPEED * min(max(now - last, 0.0), RECENTRE_STEP_TIME)
+        self.neck.set(at + np.clip(left, -step, step))
 
     def step(self, obs: Observation) -> Targets:
         now = obs.now
         if self.holding:
+            self._recentre(obs)
             return self.targets(now, obs.base, obs.base_velocity, obs.world_now)
         while not self.failed and self.index < len(self.steps):
             s = self.steps[self.index]
@@ -270,6 +386,8 @@ class ExpertPlan:
         clock `world` (now's where None)."""
         hands = {g: (self.hand[g].at(now), float(self.grip[g].at(now)[0])) for g in self.arms}
         head = self.ik[self.head_group].fk(self.neck.at(now))
+        if self._lift_until is not None:
+            head = pin.SE3(np.eye(3), np.array([0.0, 0.0, RECENTRE_HEIGHT])) * head
         clock = now if world is None else world
         walk = self.walk.update(clock, base, velocity) if base is not None else self.walk.point.copy()
         return Targets(hands=hands, walk=walk, head=head)

@@ -35,6 +35,12 @@ HOLD = 0.5  # s the follower must stay with the commands (one reading is not a r
 FRESH = 0.5  # s: a group whose last command arrived longer ago than this is not being commanded
 EXPERT_REST = 0.01  # rad (m) an expert's command may move during HOLD and still be at rest
 HOME_TOLERANCE = 0.2  # rad, how near the robot's home an expert's commands must be (its leaders hold home 0.06 rad off)
+# rad, as HOME_TOLERANCE for the head group: its command is the head module's IK solution of the
+# expert's camera pose, with no leader to sag, and the expert brings it home closed on it
+# (operators/expert_plan.py, ExpertPlan._recentre, which recentres past this same figure; a
+# recentre on a host so loaded that the world runs at a fifth of real time can end farther off
+# than it began, so a nearer neck is left as it is)
+NECK_HOME_TOLERANCE = 0.1
 
 
 def _vector(msg) -> np.ndarray:
@@ -54,17 +60,20 @@ def _gap(command, a: np.ndarray, b: np.ndarray) -> float:
 
 class ResetSettle:
     def __init__(self, bus, groups: list[str], tolerance: float, timeout: float, base: bool = False,
-                 rest: Optional[float] = None, home: Optional[dict[str, np.ndarray]] = None):
+                 rest: Optional[float] = None, home: Optional[dict[str, np.ndarray]] = None,
+                 neck: Optional[str] = None):
         """`groups`: the joint groups; `base`: the mobile base too (its x, y in m, yaw in rad);
         `tolerance`: rad (m), the largest gap between command and measured state that counts
         as agreeing; `timeout`: s the wait may last before the episode opens anyway (0: no
         wait); `rest`: rad (m) the commands may move during HOLD (None: they may move);
         `home`: joint group -> the pose its command must also be within HOME_TOLERANCE of (the
         expert brings its devices there: a follower that swung out to devices the expert had
-        not begun to move yet, its process stalled, agrees with them at rest too)."""
+        not begun to move yet, its process stalled, agrees with them at rest too); `neck`: the
+        head group, whose command must be within NECK_HOME_TOLERANCE of its home instead."""
         self.bus, self.groups, self.base = bus, list(groups), base
         self.tolerance, self.timeout, self.rest = float(tolerance), float(timeout), rest
         self.home = {g: np.asarray(q, float) for g, q in (home or {}).items()}
+        self.home_tolerance = {g: NECK_HOME_TOLERANCE if g == neck else HOME_TOLERANCE for g in self.home}
         self.subs: dict[str, tuple] = {}
         self.began: Optional[float] = None
         self.agreed_since: Optional[float] = None
@@ -83,7 +92,8 @@ class ResetSettle:
         rcfg, expert = cfg.record, mode == "rest"
         return cls(bus, list(cfg.robot.groups), float(rcfg.reset_settle_tolerance), float(rcfg.reset_settle_timeout),
                    base=cfg.robot.base is not None, rest=EXPERT_REST if expert else None,
-                   home={g: [float(v) for v in gc.home] for g, gc in cfg.robot.groups.items()} if expert else None)
+                   home={g: [float(v) for v in gc.home] for g, gc in cfg.robot.groups.items()} if expert else None,
+                   neck=cfg.robot.head_group or None)
 
     def listen(self) -> None:
         """Subscribe to the command and state streams (when the reset is asked for, so they are
@@ -123,7 +133,7 @@ class ResetSettle:
             self.heard[g] = (command, cq)
             gap = _gap(command, cq, sq)
             home = self.home.get(g)
-            if home is not None and home.shape == cq.shape and _gap(command, cq, home) > HOME_TOLERANCE:
+            if home is not None and home.shape == cq.shape and _gap(command, cq, home) > self.home_tolerance[g]:
                 self.why = f"waiting for the operator's devices to come home ({g} {_gap(command, cq, home):.2f} rad away)"
                 return False
             if gap > worst[1]:
