@@ -106,6 +106,37 @@ def test_a_dataset_named_by_its_task_is_found_under_record_root(dataset):
     assert plays == [(str(dataset / "episode_000001"), 7)] and cfg.episodes == 1
 
 
+def test_every_episode_of_a_replayed_dataset_is_checked_before_the_robot_moves(tmp_path, capsys):
+    """The replay adopts the first episode's recorded settings: an episode recorded otherwise
+    (a dataset appended to with other cameras), or one whose streams cannot be synchronised,
+    is named before anything starts, not when its turn comes with the robot running."""
+    import typer
+    from modpack.cli.stages.deploy import compose_replay
+
+    cfg = compose(["robot=arx5", "task=cloth", "robot.bridge.backend=mujoco", *SMALL_CAMERAS])
+    path = tmp_path / "cloth"
+    layout.open_dataset(path, "cloth")
+    _episode(path, cfg, 2.0, 0, {"seed": 7, "split": "demo", "success": True})
+    other = compose(["robot=arx5", "task=cloth", "robot.bridge.backend=mujoco", *SMALL_CAMERAS,
+                     "robot.cameras.head.width=80", "robot.cameras.head.height=60"])
+    _episode(path, other, 2.0, 1, {"seed": 8, "split": "demo", "success": True})
+    assert len(compose_replay(str(path), ["episodes=1"])[1]) == 1  # the first alone plays
+    with pytest.raises(typer.Exit):
+        compose_replay(str(path), [])
+    assert "episode_000002 was recorded with a different robot.cameras" in capsys.readouterr().err
+    # the same settings, but the second's head camera stream is gone
+    alike = tmp_path / "alike"
+    layout.open_dataset(alike, "cloth")
+    _episode(alike, cfg, 2.0, 0, {"seed": 7, "split": "demo", "success": True})
+    second = _episode(alike, cfg, 2.0, 1, {"seed": 8, "split": "demo", "success": True})
+    import shutil
+
+    shutil.rmtree(second / keys.camera_stream("head"))
+    with pytest.raises(typer.Exit):
+        compose_replay(str(alike), [])
+    assert "episode_000002" in capsys.readouterr().err
+
+
 def _deploy(args, port, timeout=300):
     cmd = [*MODPACK, "deploy", "dashboard=false", f"bus.listen=[tcp/127.0.0.1:{port}]", "bus.ready_timeout=120", *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=REPO)

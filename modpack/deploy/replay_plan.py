@@ -68,6 +68,18 @@ def adopt_recorded(cfg, recorded, user: Sequence[str]) -> None:
             OmegaConf.update(cfg, key, OmegaConf.select(recorded, key), merge=False)
 
 
+def check_alike(episodes: Sequence[Episode], first) -> None:
+    """Every episode was recorded as the first (`first`: its recorded config) was: the same
+    robot and task, and the same RECORDED settings, which the replay adopts from the first
+    (a dataset appended to under other settings would otherwise fail mid-run, its robot moving)."""
+    for ep in episodes[1:]:
+        recorded = recorded_config(ep)
+        for key in ("robot.name", "task.name") + RECORDED:
+            if _select(recorded, key) != _select(first, key):
+                raise DeployError(f"{ep.name} was recorded with a different {key} from {episodes[0].name}: "
+                                  "replay it on its own (deploy --replay EPISODE)")
+
+
 def seeds(episodes: Sequence[Episode]) -> list[tuple[str, int]]:
     """(episode folder, the seed of its world) of each."""
     return [(str(ep.path), int(ep.attrs["sim"]["seed"])) for ep in episodes]

@@ -85,7 +85,10 @@ def compose_replay(where: str, overrides: list[str]):
         replay_plan.adopt_recorded(cfg, recorded, overrides)
         if cfg.episodes:
             chosen = chosen[: int(cfg.episodes)]
-        episode_samples(chosen[0], observation_spec(cfg))  # the layout the others share
+        replay_plan.check_alike(chosen, recorded)
+        spec = observation_spec(cfg)
+        for ep in chosen:  # each must be playable before the robot moves for the first
+            episode_samples(ep, spec)
         from modpack.robots.model import RobotModel
 
         RobotModel(cfg.robot)
