@@ -27,7 +27,7 @@ def increasing(times: np.ndarray, values):
     first sample; a stamp that went back, and those after it up to where the stream was, are
     dropped), so the times returned always increase."""
     times = np.asarray(times, float)
-    keep = np.r_[True, times[1:] > np.fmax.accumulate(times)[:-1]] if len(times) else np.zeros(0, bool)  # (fmax: past a NaN)
+    keep = sync.increasing_mask(times)
     return times[keep], values[keep]
 
 

@@ -19,10 +19,28 @@ def grid(start: float, stop: float, rate_hz: float) -> np.ndarray:
     return start + np.arange(max(0, n)) / rate_hz
 
 
+def increasing_mask(times: np.ndarray) -> np.ndarray:
+    """The rows whose stamps rise past every stamp before them: a repeated stamp keeps its
+    first row; a stamp that went back (a sender's clock stepped), and those after it up to
+    where the stream was, are dropped; a NaN stamp after the first too."""
+    times = np.asarray(times, float)
+    if not len(times):
+        return np.zeros(0, bool)
+    return np.r_[True, times[1:] > np.fmax.accumulate(times)[:-1]]  # (fmax: past a NaN)
+
+
 def hold_indices(times: np.ndarray, ticks: np.ndarray) -> np.ndarray:
-    """Row index of the latest sample at or before each tick (0 before the first)."""
-    idx = np.searchsorted(times, ticks, side="right") - 1
-    return np.clip(idx, 0, max(0, len(times) - 1))
+    """Row index of the latest sample at or before each tick (0 before the first), among the
+    rows whose stamps increase (increasing_mask): a binary search over stamps that went back
+    would pick rows from anywhere."""
+    times = np.asarray(times, float)
+    keep = increasing_mask(times)
+    if keep.all():  # (an empty stream too)
+        idx = np.searchsorted(times, ticks, side="right") - 1
+        return np.clip(idx, 0, max(0, len(times) - 1))
+    rows = np.flatnonzero(keep)
+    idx = np.searchsorted(times[rows], ticks, side="right") - 1
+    return rows[np.clip(idx, 0, len(rows) - 1)]
 
 
 def stream_times(t: np.ndarray, recv: np.ndarray) -> np.ndarray:
