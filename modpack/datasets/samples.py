@@ -29,6 +29,7 @@ from modpack.bus import keys
 from modpack.datasets import interpolate, sync
 from modpack.datasets.action import SegmentSource, segment_sources
 from modpack.datasets.reader import DatasetError, Episode
+from modpack.robots.odometry_jump import OdometryJumps
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,9 @@ class ObservationSpec:
     n_obs_steps: int
     horizon: int
     base_anchor: str = "state"  # policy.base_anchor: the base action relative to the measured pose or the commanded one
+    # m/s, rad/s: a recorded base pose faster than this from the one before is an odometry jump
+    # (a relocalisation), which no sample may span (twice robot.base's limits; None: no base)
+    base_jump_speeds: tuple[float, float] | None = None
 
     @property
     def action_dim(self) -> int:
@@ -125,7 +129,9 @@ def observation_spec(cfg) -> ObservationSpec:
         anchor=head_camera(robot), rate_hz=float(task.obs_rate_hz), images=tuple(images), proprio=tuple(proprio),
         torque=torque, torque_history=int(policy.torque_history), torque_rate_hz=float(policy.torque_rate_hz),
         actions=tuple(actions), n_obs_steps=int(policy.n_obs_steps), horizon=int(policy.horizon),
-        base_anchor=str(policy.get("base_anchor", "state")))
+        base_anchor=str(policy.get("base_anchor", "state")),
+        base_jump_speeds=None if robot.base is None else (2 * float(robot.base.max_linear_velocity),
+                                                          2 * float(robot.base.max_angular_velocity)))
 
 
 # -- one episode --------------------------------------------------------------------------
@@ -151,6 +157,12 @@ class EpisodeSamples:
     base_pose: np.ndarray  # N x 3, the base pose (x, y, yaw) at each anchor its base action is relative to
     actions: np.ndarray  # N x horizon x action_dim, float32: anchor i's chunk, at anchor i + k / rate_hz; the base segment absolute
     base_slice: slice | None = None  # where the base segment sits in an action
+    usable: np.ndarray | None = None  # N bools: the samples training takes (False: it spans an odometry jump); None: all
+    jumps: int = 0  # odometry jumps in the episode's base states
+
+    def usable_indices(self) -> np.ndarray:
+        """The anchors a training sample may be drawn at."""
+        return np.arange(len(self.anchors)) if self.usable is None else np.flatnonzero(self.usable)
 
     def __len__(self) -> int:
         return len(self.anchors)
@@ -189,8 +201,7 @@ def observe(spec: ObservationSpec, clocks: dict[str, np.ndarray], read: Callable
     per sample). Only samples at or before an anchor are used (`interpolate.preceding`). A
     recorded episode and deploy's live buffers both come through here."""
     anchors = np.asarray(anchors, float)
-    frames = {i.name: np.clip(np.searchsorted(clocks[i.stream], anchors, side="right") - 1, 0, None)
-              for i in spec.images}
+    frames = {i.name: sync.hold_indices(clocks[i.stream], anchors) for i in spec.images}
     proprio_parts = []
     for stream, column in spec.proprio:
         values = read(stream, column).reshape(len(clocks[stream]), -1)
@@ -227,7 +238,9 @@ def commanded_base(times: np.ndarray | None, read: Callable[[str, str], np.ndarr
     if times is None or not len(times):
         return out
     commanded = np.stack([read(keys.BASE_COMMAND, c).reshape(-1) for c in ("x", "y", "yaw")], axis=1)
-    idx = np.searchsorted(np.asarray(times, float), np.asarray(anchors, float), side="right") - 1
+    keep = sync.increasing_mask(times)  # (a clock that went back: those rows are passed over)
+    times, commanded = np.asarray(times, float)[keep], commanded[keep]
+    idx = np.searchsorted(times, np.asarray(anchors, float), side="right") - 1
     known = idx >= 0
     out[known] = commanded[idx[known]]
     return out
@@ -323,7 +336,34 @@ def episode_samples(ep: Episode, spec: ObservationSpec) -> EpisodeSamples:
             raise DatasetError(f"{ep.name}: its {what} holds values that are not finite (see its streams' "
                                f"shape_changes in modpack data check); modpack data label {ep.name} discard "
                                f"trains without it")
-    return EpisodeSamples(ep.name, anchors, frames, proprio, torque, base_pose, actions, base_slice)
+    usable, jumps = None, 0
+    if base and spec.base_jump_speeds is not None:
+        jump_times = odometry_jump_times(clocks[keys.BASE_STATE], read(keys.BASE_STATE, "pose"), spec.base_jump_speeds)
+        jumps = len(jump_times)
+        if jumps:
+            usable = spans_no_jump(anchors, spec.n_obs_steps, spec.horizon, spec.rate_hz, jump_times)
+    return EpisodeSamples(ep.name, anchors, frames, proprio, torque, base_pose, actions, base_slice, usable, jumps)
+
+
+def odometry_jump_times(times: np.ndarray, poses: np.ndarray, speeds: tuple[float, float]) -> np.ndarray:
+    """The times of the base states that jumped from the one before (robots/odometry_jump.py)."""
+    jumps = OdometryJumps(*speeds)
+    poses = np.asarray(poses, float).reshape(len(times), -1)[:, :3]
+    return np.asarray([t for t, pose in zip(times, poses) if jumps.jumped(pose, float(t))], float)
+
+
+def spans_no_jump(anchors: np.ndarray, n_obs: int, horizon: int, rate_hz: float, jump_times: np.ndarray) -> np.ndarray:
+    """Per anchor: True unless a jump falls after its oldest observation row and no later than
+    its chunk's last row. Across a relocalisation the base pose the chunk is made relative to
+    and the commanded targets are in different odometry frames (the base module re-references
+    at the jump): a label that walks the robot by the jump."""
+    anchors = np.asarray(anchors, float)
+    n = len(anchors)
+    first = anchors[np.clip(np.arange(n) - n_obs + 1, 0, n - 1)]
+    last = anchors + (horizon - 1) / float(rate_hz)
+    jumps = np.sort(np.asarray(jump_times, float))
+    # the number of jumps at or before `last` less those at or before `first`: the jumps in (first, last]
+    return np.searchsorted(jumps, last, side="right") - np.searchsorted(jumps, first, side="right") == 0
 
 
 def chunk_times(anchors: np.ndarray, rate_hz: float, horizon: int) -> np.ndarray:

@@ -86,6 +86,9 @@ class TrainingData:
                                   f"to start another run")
         else:
             self.split = split_episodes(samples, float(cfg.policy.val_fraction), int(cfg.policy.seed))
+        if not any(len(s.usable_indices()) for s in self.split.train):
+            raise PolicyError(f"{self.path}: every training sample spans an odometry jump of its recording's base "
+                              f"(a relocalisation): record episodes without one, or label these discard")
 
     @property
     def torque_shape(self) -> tuple[int, int]:
@@ -96,7 +99,7 @@ class TrainingData:
     def fit_normalisers(self, policy) -> None:
         """Fit the model's normalisers on the training samples (once, before training)."""
         n_obs, horizon = self.spec.n_obs_steps, self.spec.horizon
-        chunks = [s.sample(i, n_obs, horizon)["action"] for s in self.split.train for i in range(len(s))]
+        chunks = [s.sample(i, n_obs, horizon)["action"] for s in self.split.train for i in s.usable_indices()]
         policy.action_norm.fit(np.concatenate(chunks))
         policy.proprio_norm.fit(np.concatenate([s.proprio for s in self.split.train]))
         if policy.torque is not None:
@@ -120,7 +123,7 @@ class SampleDataset(torch.utils.data.Dataset):
                  num_train_timesteps: int, augment: bool, seed: int):
         self.samples, self.spec, self.cache = samples, spec, cache
         self.image_size, self.T, self.augment, self.seed = image_size, num_train_timesteps, augment, seed
-        self.index = [(e, i) for e, s in enumerate(samples) for i in range(len(s))]
+        self.index = [(e, int(i)) for e, s in enumerate(samples) for i in s.usable_indices()]  # (no sample across an odometry jump)
 
     def __len__(self) -> int:
         return len(self.index)

@@ -131,8 +131,12 @@ class Trainer:
         if data.relabelled:
             say(f"resume: left out, their outcome outside policy.outcomes now (the schedule shortens with the "
                 f"epochs): {', '.join(data.relabelled)}")
+        usable = sum(len(s.usable_indices()) for s in data.split.train)
+        spanning = sum(len(s) for s in data.split.train) - usable
+        jumps = sum(s.jumps for s in data.split.train + data.split.val)
         say(f"dataset {path}: {len(data.split.train)} training and {len(data.split.val)} validation episodes, "
-            f"{sum(len(s) for s in data.split.train)} training samples at {data.spec.rate_hz:g} Hz")
+            f"{usable} training samples at {data.spec.rate_hz:g} Hz"
+            + (f" ({spanning} left out: they span one of the recordings' {jumps} odometry jumps)" if jumps else ""))
         shape = policy_shape(data, cfg, procs.device)
         torch.manual_seed(int(p.seed))
         policy = DiffusionPolicy(shape, p, p.encoder_weights, say=say)
