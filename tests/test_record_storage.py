@@ -203,6 +203,25 @@ def test_check_names_a_corrupted_chunk_and_the_rest_still_loads(tmp_path):
     assert len(ok["position"]) == 300
 
 
+def test_check_names_a_missing_shard_file(tmp_path):
+    """A shard file lost (a copy of the dataset cut short) reads back as the fill value, zeros
+    that look like data: check names it, the other arrays and episodes still check."""
+    ds, ep = _episode(tmp_path)
+    w = StreamWriter(ep, "state/left_arm", OmegaConf.merge(SETTINGS, {"shard_seconds": 1.0}))
+    for i in range(1500):
+        w.add(_joint(i), 20.0 + i * 0.002)
+        if i % 500 == 499:
+            w.flush()
+    w.finish()
+    layout.write_commit(ep, {"episode": ep.name})
+    folder = layout.stream_path(ep, "state/left_arm") / "velocity"
+    _, _, key = layout.shard_keys(zarr.open_array(str(folder), mode="r"), 0, 1500)[1]
+    (folder / key).unlink()
+    result = check_episode(Dataset(ds).episodes()[0])
+    assert len(result.problems) == 1, result.problems
+    assert result.problems[0].startswith("state/left_arm/velocity rows ") and f"shard file {key} is missing" in result.problems[0]
+
+
 def test_commit_marker_is_json_and_atomic(tmp_path):
     _, ep = _episode(tmp_path)
     layout.write_commit(ep, {"episode": ep.name, "rows": {"a": 1}})

@@ -99,6 +99,72 @@ def test_each_flush_replaces_the_shard_file_whole(tmp_path, pipeline):
     w.finish()
 
 
+@pytest.mark.parametrize("pipeline", ["zarrs", "zarr"])
+def test_a_shard_of_only_the_fill_value_still_has_its_file(tmp_path, pipeline):
+    """zarrs writes no file for a shard whose every value is the fill value (it ignores
+    write_empty_chunks), and replaces such a shard's file by none. Read back the rows are the
+    same, but so would a shard file lost later be, and `data check` names a missing one. The
+    writer gives such a shard its file, over several flushes into the same shard and across a
+    shard boundary. Floats are filled with NaN, so an arm at rest's zeros are written once, by
+    zarrs; a field NaN all along (stored so when its shape changes) is the fill value."""
+    from modpack.datasets.check import check_episode
+    from modpack.datasets.reader import Episode
+
+    _, ep = _episode(tmp_path)
+    w = StreamWriter(ep, "state/left_arm", _settings(write_pipeline=pipeline, shard_seconds=1.0), fsync=False)
+    sent = []
+    for flush in range(5):
+        for i in range(flush * 300, (flush + 1) * 300):
+            m = _joint(i)
+            m.effort, m.gripper = np.zeros(7), np.full(1, np.nan)  # at rest; the fill value
+            sent.append(m)
+            w.add(m, 20.0 + i * 0.002)
+        w.flush()
+    w.finish()
+    folder = layout.stream_path(ep, "state/left_arm")
+    keys = layout.shard_keys(w.arrays["gripper"], 0, len(sent))
+    assert len(keys) == 3, keys  # the rows span shards
+    for name, arr in w.arrays.items():
+        for _, _, key in layout.shard_keys(arr, 0, len(sent)):
+            assert (folder / name / key).is_file(), (name, key, _shard_files(folder / name))
+    result = check_episode(Episode(ep))
+    assert result.problems == ["not committed (recover or discard it)"], result.problems
+    # zarrs wrote no gripper shard (each flush's rewrite left it without a file again): the writer
+    # wrote each shard a flush went into (the effort's zeros needed none); zarr-python writes them itself
+    if pipeline == "zarrs":
+        assert w.skipped_shards_written >= 5 + len(keys) - 1, w.skipped_shards_written
+    else:
+        assert w.skipped_shards_written == 0
+    back = layout.read_stream(layout.stream_groups(ep)["state/left_arm"])
+    np.testing.assert_array_equal(back["effort"], np.zeros((len(sent), 7)))
+    np.testing.assert_array_equal(back["gripper"], np.full((len(sent), 1), np.nan))
+    np.testing.assert_array_equal(back["position"], np.stack([m.position for m in sent]))
+
+
+def test_recovery_gives_a_file_to_a_shard_a_crash_left_without_one(tmp_path):
+    """zarrs removes the file of a shard that a flush leaves holding only the fill value; the
+    writer writes it back after. Killed in between, the episode's shard has no file: recovery
+    writes it, so the recovered episode checks."""
+    from modpack.datasets.check import check_episode
+    from modpack.datasets.reader import Episode
+
+    _, ep = _episode(tmp_path)
+    w = StreamWriter(ep, "state/left_arm", _settings(shard_seconds=1.0), fsync=False)
+    for i in range(900):
+        m = _joint(i)
+        m.gripper = np.full(1, np.nan)
+        w.add(m, 20.0 + i * 0.002)
+        if i in (299, 599, 899):
+            w.flush()
+    folder = layout.stream_path(ep, "state/left_arm") / "gripper"
+    for _, _, key in layout.shard_keys(w.arrays["gripper"], 0, 900):
+        (folder / key).unlink()  # as the crash would leave them
+    recovery.recover(ep)
+    result = check_episode(Episode(ep))
+    assert result.ok, result.problems
+    assert Episode(ep).read("state/left_arm")["gripper"].shape == (900, 1)
+
+
 def test_recovery_removes_the_files_a_write_was_staging(tmp_path):
     ds, ep = _episode(tmp_path)
     w = StreamWriter(ep, "state/left_arm", _settings(), fsync=False)

@@ -1,10 +1,11 @@
-"""`modpack data check`: every chunk of every stream decodes, and the streams agree in length."""
+"""`modpack data check`: every shard of every stream is on disk and decodes, and the streams agree in length."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 from modpack.datasets.reader import DatasetError, Episode
+from modpack.recording import layout
 
 
 @dataclass
@@ -34,6 +35,11 @@ def check_episode(ep: Episode) -> EpisodeCheck:
             if arr.shape[0] < n:
                 result.problems.append(f"{stream}/{column}: {arr.shape[0]} rows, the stream says {n}")
                 continue
+            folder = layout.stream_path(ep.path, stream) / column
+            for start, stop, key in layout.shard_keys(arr, 0, n):  # a lost file reads as the fill value
+                if not (folder / key).is_file():
+                    result.problems.append(f"{stream}/{column} rows {start}-{min(stop, n) - 1}: its shard file "
+                                           f"{key} is missing (those rows would read as {arr.fill_value!r})")
             step = arr.shards[0] if arr.shards else arr.chunks[0]
             for start in range(0, n, step):
                 stop = min(n, start + step)

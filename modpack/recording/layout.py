@@ -205,6 +205,15 @@ def stream_path(episode: Path, stream: str) -> Path:
     return episode.joinpath(*stream.split("/"))
 
 
+def stored_fill(dtype: np.dtype):
+    """The fill value a stream's array of `dtype` is created with: what a shard without its file
+    reads as. NaN for floats, a value rows at rest (zeros) never equal: zarrs writes no file for
+    a shard of only the fill value (write_pipeline.write_skipped_shards), so zeros as the fill
+    would cost a second write of every resting shard at every flush. Other kinds keep zarr's
+    default (0, False, "")."""
+    return np.nan if np.dtype(dtype).kind == "f" else None
+
+
 def create_stream(episode: Path, stream: str, message: str, columns: list[Column], chunk_rows: int,
                   shard_rows: int, image_codec: str, image_quality: int) -> zarr.Group:
     """The stream's group and one empty array per column."""
@@ -226,7 +235,7 @@ def create_stream(episode: Path, stream: str, message: str, columns: list[Column
             serializer, compressors = "auto", [ZstdCodec(level=3), Crc32cCodec()]
         # write_empty_chunks: every row is data (zarr would compare each chunk with the fill value)
         kwargs = dict(name=col.name, shape=(0, *col.shape), chunks=chunks, shards=shards,
-                      compressors=compressors, fill_value=None, config={"write_empty_chunks": True})
+                      compressors=compressors, fill_value=stored_fill(col.dtype), config={"write_empty_chunks": True})
         if col.kind == "text":
             group.create_array(dtype=str, **{k: v for k, v in kwargs.items() if k not in ("shards", "compressors")})
         else:
@@ -274,6 +283,19 @@ def stream_groups(episode: Path) -> dict[str, zarr.Group]:
         warnings.filterwarnings("ignore", message=r"Object at (commit\.json|\.reserve) is not recognized")
         walk(zarr.open_group(str(episode), mode="r", zarr_format=3))
     return dict(sorted(found.items()))
+
+
+def shard_keys(arr: zarr.Array, start: int, stop: int) -> list[tuple[int, int, str]]:
+    """(first row, row past the last, store key) of each shard of `arr` (each chunk, where it
+    has no shards) that holds a row of [start, stop). A stream's arrays split only their rows:
+    a chunk holds a row's whole value, so the other coordinates are 0. An array whose rows hold
+    nothing (an arm without gripper: shape (n, 0)) has no shards."""
+    if stop <= start or any(d == 0 for d in arr.shape[1:]):
+        return []
+    step = arr.shards[0] if arr.shards else arr.chunks[0]
+    rest = (0,) * (arr.ndim - 1)
+    return [(i * step, (i + 1) * step, arr.metadata.encode_chunk_key((i, *rest)))
+            for i in range(start // step, (stop - 1) // step + 1)]
 
 
 def stream_rows(group: zarr.Group) -> int:

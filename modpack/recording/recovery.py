@@ -1,8 +1,8 @@
 """Episodes a crash left without their commit marker: find them, recover or discard them.
 
 Recovering trims every stream to the rows its writer had flushed (`rows`, set after the data
-it names), removes the temporary files of an interrupted write, and writes the marker with
-`recovered: true`. Nothing committed is ever touched.
+it names), removes the temporary files of an interrupted write, gives a file to a shard of only
+the fill value that a crash left without one, and writes the marker with `recovered: true`. Nothing committed is ever touched.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import zarr
 
-from modpack.recording import layout
+from modpack.recording import layout, write_pipeline
 
 
 def uncommitted(dataset: Path) -> list[Path]:
@@ -51,6 +51,9 @@ def recover(episode: Path) -> dict:
             for _, arr in writable.arrays():
                 if arr.shape[0] != n:
                     arr.resize((n, *arr.shape[1:]))
+            # zarrs replaces a shard that comes to hold only the fill value by no file, and the
+            # writer gives it one after the write: a crash in between leaves it without
+            write_pipeline.write_skipped_shards(layout.stream_path(episode, stream), dict(writable.arrays()), 0, n)
             rows[stream] = n
             if n and "recv" in dict(writable.arrays()):
                 t = float(writable["recv"][n - 1])

@@ -102,6 +102,7 @@ class StreamWriter:
         self.flush_seconds = 0.0  # s of CPU-side wall time spent in flush (capacity figure)
         self.flushes = 0  # flushes that wrote rows
         self.longest_flush = 0.0  # s, the longest of them: a killed writer can lose this much beyond the interval
+        self.skipped_shards_written = 0  # shards of only the fill value zarrs wrote no file for, written by zarr-python
         self.piece_rows = 1  # rows written at a time, set with the arrays (_create)
 
     # -- rows in
@@ -196,6 +197,8 @@ class StreamWriter:
         # every column's block in one pass of zarr's event loop, not one round trip an array
         # (a loaded host makes each handover between the threads wait for a time slice)
         sync(_set_rows([self.arrays[name].async_array for name in block], n0, n1, list(block.values())))
+        self.skipped_shards_written += write_pipeline.write_skipped_shards(
+            layout.stream_path(self.episode, self.stream), self.arrays, n0, n1)
         self._on_write()
         if self.fsync:  # the rows are on disk before `rows` names them (a power cut in between keeps the old `rows`)
             layout.sync_filesystem(self.episode)

@@ -29,7 +29,10 @@ import re
 import warnings
 from pathlib import Path
 
+import numpy as np
 import zarr
+
+from modpack.recording import layout
 
 PIPELINES = ("zarrs", "zarr")  # record.write_pipeline
 ZARRS_PIPELINE = "zarrs.ZarrsCodecPipeline"
@@ -63,6 +66,29 @@ def open_for_writing(group_path: Path, columns: dict[str, str], pipeline: str) -
         warnings.filterwarnings("ignore", message="Successfully reconstructed a store")
         arrays.update({name: arr.with_config(ARRAY_CONFIG) for name, arr in opened.items()})
     return {name: arrays[name] for name in columns}
+
+
+def write_skipped_shards(group_path: Path, arrays: dict[str, zarr.Array], start: int, stop: int) -> int:
+    """Give a file to each shard that rows [start, stop) went into and zarrs left without one.
+
+    zarrs (zarrs-python 0.2.3) ignores `write_empty_chunks`: it writes no file for a shard
+    whose every value is the fill value (a wrench stream at rest, a gripper's zeros). Those
+    rows read back the same, but a shard file lost later (a copy cut short) would read back as
+    the same zeros, and `modpack data check`, which names a missing shard file, could not tell
+    the two apart. A shard without its file here holds only the fill value (that is why zarrs
+    wrote none), so zarr-python's pipeline writes it so. Returns how many shards it wrote."""
+    written = 0
+    for name, arr in arrays.items():
+        missing = [(a, b) for a, b, key in layout.shard_keys(arr, start, stop)
+                   if not (group_path / name / key).is_file()]
+        if not missing:
+            continue
+        own = zarr.open_array(str(group_path / name), mode="r+", zarr_format=3).with_config(ARRAY_CONFIG)
+        for a, b in missing:
+            b = min(b, own.shape[0])
+            own[a:b] = np.full((b - a, *own.shape[1:]), own.fill_value, dtype=own.dtype)
+            written += 1
+    return written
 
 
 _OS_ERROR = re.compile(r"\(os error (\d+)\)")
