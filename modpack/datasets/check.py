@@ -40,7 +40,7 @@ def check_episode(ep: Episode) -> EpisodeCheck:
                 if not (folder / key).is_file():
                     result.problems.append(f"{stream}/{column} rows {start}-{min(stop, n) - 1}: its shard file "
                                            f"{key} is missing (those rows would read as {arr.fill_value!r})")
-            step = arr.shards[0] if arr.shards else arr.chunks[0]
+            step = layout.shard_rows(arr)
             for start in range(0, n, step):
                 stop = min(n, start + step)
                 try:

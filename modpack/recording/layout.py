@@ -285,6 +285,12 @@ def stream_groups(episode: Path) -> dict[str, zarr.Group]:
     return dict(sorted(found.items()))
 
 
+def shard_rows(arr: zarr.Array) -> int:
+    """Rows one shard of `arr` holds (one chunk, where it has no shards): the unit it is
+    written and read in."""
+    return arr.shards[0] if arr.shards else arr.chunks[0]
+
+
 def shard_keys(arr: zarr.Array, start: int, stop: int) -> list[tuple[int, int, str]]:
     """(first row, row past the last, store key) of each shard of `arr` (each chunk, where it
     has no shards) that holds a row of [start, stop). A stream's arrays split only their rows:
@@ -292,7 +298,7 @@ def shard_keys(arr: zarr.Array, start: int, stop: int) -> list[tuple[int, int, s
     nothing (an arm without gripper: shape (n, 0)) has no shards."""
     if stop <= start or any(d == 0 for d in arr.shape[1:]):
         return []
-    step = arr.shards[0] if arr.shards else arr.chunks[0]
+    step = shard_rows(arr)
     rest = (0,) * (arr.ndim - 1)
     return [(i * step, (i + 1) * step, arr.metadata.encode_chunk_key((i, *rest)))
             for i in range(start // step, (stop - 1) // step + 1)]

@@ -48,14 +48,15 @@ def recover(episode: Path) -> dict:
         for stream, group in layout.stream_groups(episode).items():
             writable = zarr.open_group(str(layout.stream_path(episode, stream)), mode="r+", zarr_format=3)
             n = layout.stream_rows(writable)
-            for _, arr in writable.arrays():
+            arrays = dict(writable.arrays())
+            for arr in arrays.values():
                 if arr.shape[0] != n:
                     arr.resize((n, *arr.shape[1:]))
             # zarrs replaces a shard that comes to hold only the fill value by no file, and the
             # writer gives it one after the write: a crash in between leaves it without
-            write_pipeline.write_skipped_shards(layout.stream_path(episode, stream), dict(writable.arrays()), 0, n)
+            write_pipeline.write_skipped_shards(layout.stream_path(episode, stream), arrays, 0, n)
             rows[stream] = n
-            if n and "recv" in dict(writable.arrays()):
+            if n and "recv" in arrays:
                 t = float(writable["recv"][n - 1])
                 last_recv = t if last_recv is None else max(last_recv, t)
         attrs = layout.episode_attrs(episode)

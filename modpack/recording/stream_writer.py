@@ -157,7 +157,7 @@ class StreamWriter:
             layout.stream_path(self.episode, self.stream), {c.name: c.kind for c in columns},
             str(self.settings.write_pipeline))
         # a backlog is written at most a shard's rows at a time (see flush)
-        self.piece_rows = max(a.shards[0] if a.shards else a.chunks[0] for a in self.arrays.values())
+        self.piece_rows = max(layout.shard_rows(a) for a in self.arrays.values())
 
     def flush(self) -> int:
         """Write the buffered rows; returns how many. Raises StreamWriteError on a write error.
@@ -217,7 +217,7 @@ class StreamWriter:
         arr = next(iter(self.arrays.values()))
         if arr.shape[0] >= n:
             return
-        step = arr.shards[0] if arr.shards else arr.chunks[0]
+        step = layout.shard_rows(arr)
         capacity = (max(n, 2 * arr.shape[0]) // step + 1) * step
         for a in self.arrays.values():
             a.resize((capacity, *a.shape[1:]))

@@ -72,10 +72,10 @@ def write_skipped_shards(group_path: Path, arrays: dict[str, zarr.Array], start:
     """Give a file to each shard that rows [start, stop) went into and zarrs left without one.
 
     zarrs (zarrs-python 0.2.3) ignores `write_empty_chunks`: it writes no file for a shard
-    whose every value is the fill value (a wrench stream at rest, a gripper's zeros). Those
-    rows read back the same, but a shard file lost later (a copy cut short) would read back as
-    the same zeros, and `modpack data check`, which names a missing shard file, could not tell
-    the two apart. A shard without its file here holds only the fill value (that is why zarrs
+    whose every value is the fill value (a bool column False throughout, a float field NaN
+    all along: layout.stored_fill). Those rows read back the same, but a shard file lost later
+    (a copy cut short) would read back as the same fill value, and `modpack data check`, which
+    names a missing shard file, could not tell the two apart. A shard without its file here holds only the fill value (that is why zarrs
     wrote none), so zarr-python's pipeline writes it so. Returns how many shards it wrote."""
     written = 0
     for name, arr in arrays.items():
